@@ -1,0 +1,60 @@
+"""Finding bundled data (vehicle files, controller specs) and reading TOML files.
+
+Bundled files live at the top of the source tree (``plants/``, ``controllers/``) and
+are copied into the wheel as ``mavctl/_bundled/<kind>/``; both places are searched,
+so names resolve from a checkout and after ``pip install .`` alike.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from .errors import MavctlError
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def bundled_dir(kind: str) -> Path | None:
+    """The folder holding the bundled files of ``kind`` ("plants", "controllers"), or None."""
+    for candidate in (_PACKAGE_DIR / "_bundled" / kind, _PACKAGE_DIR.parent / kind):
+        if candidate.is_dir():
+            return candidate
+    return None
+
+
+def bundled_names(kind: str) -> list[str]:
+    """Names (file stems) of the bundled TOML files of ``kind``, sorted."""
+    folder = bundled_dir(kind)
+    return sorted(p.stem for p in folder.glob("*.toml")) if folder else []
+
+
+def resolve(spec: str | Path, kind: str, error: type[MavctlError]) -> Path:
+    """Turn a bundled name or a path into the path of an existing TOML file.
+
+    A string that names an existing file, ends in ``.toml`` or contains a path
+    separator is taken as a path; anything else is looked up among the bundled
+    files of ``kind``.
+    """
+    text = str(spec)
+    path = Path(text)
+    if path.is_file():
+        return path
+    if text.endswith(".toml") or "/" in text or "\\" in text:
+        raise error(f"{text}: no such file")
+    folder = bundled_dir(kind)
+    if folder is not None and (folder / f"{text}.toml").is_file():
+        return folder / f"{text}.toml"
+    names = ", ".join(bundled_names(kind)) or "none"
+    raise error(f"{text!r} is neither a file nor a bundled {kind[:-1]} name (bundled: {names})")
+
+
+def read_toml(path: Path, error: type[MavctlError]) -> dict:
+    """Parse a TOML file, turning read and syntax errors into ``error``."""
+    try:
+        with open(path, "rb") as handle:
+            return tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read file: {exc}") from None

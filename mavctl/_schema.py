@@ -1,0 +1,204 @@
+"""A small declarative validator for mavctl's TOML files.
+
+A schema is a dict of key -> field.  Validation walks the parsed TOML once, converts
+every quantity to SI, and raises one error naming the file, the key, the value and what
+is allowed.  Vehicle files, controller specs and scenario files all use it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import MavctlError
+
+#: unit name -> factor to SI, per kind of quantity
+UNITS: dict[str, dict[str, float]] = {
+    "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
+    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6},
+    "angle": {"rad": 1.0, "deg": math.pi / 180.0},
+    "inertia": {"kg*m^2": 1.0, "N*m*s^2": 1.0, "g*cm^2": 1e-7, "g*mm^2": 1e-9},
+    "frequency": {"Hz": 1.0},
+    "density": {"kg/m^3": 1.0},
+    "acceleration": {"m/s^2": 1.0},
+    "speed": {"m/s": 1.0},
+    "angular_rate": {"rad/s": 1.0, "deg/s": math.pi / 180.0},
+    "time": {"s": 1.0, "ms": 1e-3},
+}
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A dimensional value written ``{ value = 1.5, unit = "mm" }``; converted to SI.
+
+    ``extra_units`` maps further unit names to functions of the context dict (values
+    already read), e.g. ``"body_length"`` for a length given as a fraction of the body.
+    ``check(value_si)`` returns an error text (what is allowed) or None.
+    """
+
+    kind: str
+    required: bool = True
+    default: float | None = None  # SI
+    check: Callable[[float], str | None] | None = None
+    extra_units: dict[str, Callable[[dict], float]] = field(default_factory=dict)
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Number:
+    """A dimensionless number written bare (``r1 = 0.49``)."""
+
+    required: bool = True
+    default: float | None = None
+    check: Callable[[float], str | None] | None = None
+    integer: bool = False
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class String:
+    required: bool = True
+    default: str | None = None
+    choices: tuple[str, ...] | None = None
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Bool:
+    required: bool = True
+    default: bool | None = None
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Table:
+    """A sub-table with its own schema.  ``open_keys``: any key allowed, each validated by ``item``."""
+
+    schema: dict[str, Any] = field(default_factory=dict)
+    required: bool = True
+    item: Any = None
+    doc: str = ""
+
+
+def positive(x: float) -> str | None:
+    return None if x > 0 else "must be > 0"
+
+
+def nonnegative(x: float) -> str | None:
+    return None if x >= 0 else "must be >= 0"
+
+
+def in_range(lo: float, hi: float, *, lo_open=False, hi_open=False, unit: str = "", scale: float = 1.0):
+    """A check for lo <(=) x <(=) hi; bounds shown in ``unit`` (value_si / scale)."""
+
+    def check(x: float) -> str | None:
+        ok_lo = x > lo if lo_open else x >= lo
+        ok_hi = x < hi if hi_open else x <= hi
+        if ok_lo and ok_hi:
+            return None
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        return f"must be in {left}{lo / scale:g}, {hi / scale:g}{right}{(' ' + unit) if unit else ''}"
+
+    return check
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+class Validator:
+    """Validates one parsed file; ``error`` is the exception type to raise."""
+
+    def __init__(self, path: Path | str, error: type[MavctlError]):
+        self.path = str(path)
+        self.error = error
+
+    def fail(self, key: str, message: str) -> None:
+        raise self.error(f"{self.path}: {key}: {message}")
+
+    def table(self, data: Any, schema: dict[str, Any], prefix: str = "", context: dict | None = None) -> dict:
+        """Validate ``data`` against ``schema``; return a dict of SI values (nested for tables)."""
+        where = prefix or "top level"
+        if not isinstance(data, dict):
+            self.fail(prefix or "file", f"expected a table, got {type(data).__name__} {data!r}")
+        unknown = sorted(set(data) - set(schema))
+        if unknown:
+            allowed = ", ".join(schema) or "none"
+            self.fail(_join(prefix, unknown[0]), f"unknown key in {where} (allowed: {allowed})")
+        out: dict[str, Any] = {}
+        ctx = context if context is not None else {}
+        for key, spec in schema.items():
+            name = _join(prefix, key)
+            if key not in data:
+                if getattr(spec, "required", True):
+                    self.fail(name, "missing required key")
+                if isinstance(spec, Table):
+                    out[key] = self.table({}, spec.schema, name, {}) if spec.item is None else {}
+                else:
+                    out[key] = spec.default
+                ctx[name] = out[key]
+                continue
+            out[key] = self.value(data[key], spec, name, ctx)
+            ctx[name] = out[key]
+        return out
+
+    def value(self, raw: Any, spec: Any, name: str, ctx: dict) -> Any:
+        if isinstance(spec, Table):
+            if spec.item is None:
+                return self.table(raw, spec.schema, name, {})
+            if not isinstance(raw, dict):
+                self.fail(name, f"expected a table, got {type(raw).__name__} {raw!r}")
+            return {k: self.value(v, spec.item, _join(name, k), ctx) for k, v in raw.items()}
+        if isinstance(spec, Quantity):
+            return self.quantity(raw, spec, name, ctx)
+        if isinstance(spec, Number):
+            if not _is_number(raw):
+                self.fail(name, f"expected a number, got {type(raw).__name__} {raw!r}")
+            if spec.integer and not isinstance(raw, int):
+                self.fail(name, f"expected a whole number, got {raw!r}")
+            value = float(raw) if not spec.integer else int(raw)
+            self._finite_and_check(value, spec.check, name, repr(raw))
+            return value
+        if isinstance(spec, String):
+            if not isinstance(raw, str):
+                self.fail(name, f"expected a string, got {type(raw).__name__} {raw!r}")
+            if spec.choices is not None and raw not in spec.choices:
+                self.fail(name, f"{raw!r} is not allowed (allowed: {', '.join(spec.choices)})")
+            return raw
+        if isinstance(spec, Bool):
+            if not isinstance(raw, bool):
+                self.fail(name, f"expected true or false, got {raw!r}")
+            return raw
+        raise TypeError(f"bad schema entry for {name}: {spec!r}")  # programming error
+
+    def quantity(self, raw: Any, spec: Quantity, name: str, ctx: dict) -> float:
+        units = UNITS[spec.kind]
+        allowed = ", ".join([*units, *spec.extra_units])
+        if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
+            self.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} with unit one of {allowed}; got {raw!r}")
+        value, unit = raw["value"], raw["unit"]
+        if not _is_number(value):
+            self.fail(name, f"value: expected a number, got {type(value).__name__} {value!r}")
+        if not isinstance(unit, str) or (unit not in units and unit not in spec.extra_units):
+            self.fail(name, f"unit {unit!r} is not allowed for a {spec.kind} (allowed: {allowed})")
+        if unit in units:
+            si = float(value) * units[unit]
+        else:
+            si = float(value) * spec.extra_units[unit](ctx)
+        self._finite_and_check(si, spec.check, name, f"{value!r} {unit}")
+        return si
+
+    def _finite_and_check(self, value: float, check, name: str, shown: str) -> None:
+        if not math.isfinite(value):
+            self.fail(name, f"{shown} is not a finite number")
+        if check is not None:
+            problem = check(value)
+            if problem:
+                self.fail(name, f"{shown} {problem}")
+
+
+def _join(prefix: str, key: str) -> str:
+    return f"{prefix}.{key}" if prefix else key

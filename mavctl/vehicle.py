@@ -1,0 +1,242 @@
+"""Vehicle files and the :class:`Vehicle` they load into.
+
+A vehicle file is TOML with every dimensional value written with its unit::
+
+    [body]
+    mass = { value = 9.6e-4, unit = "g" }
+
+:func:`load_vehicle` validates the whole file in one place and converts it to SI;
+everything downstream works with the frozen :class:`Vehicle`.  The format is
+documented in the README ("Vehicle files").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import _files
+from ._schema import Number, Quantity, String, Table, Validator, in_range, positive
+from .errors import VehicleFileError
+
+DEG = math.pi / 180.0
+
+_length_or_fraction = {"body_length": lambda ctx: ctx["body.length"]}
+
+#: The schema of a vehicle file (version 1).
+SCHEMA: dict[str, Any] = {
+    "schema": Number(required=False, default=1, integer=True, check=lambda v: None if v == 1 else "must be 1"),
+    "name": String(doc="short identifier, e.g. fruit_fly"),
+    "label": String(required=False, default="", doc="human-readable name"),
+    "source": String(doc="where the numbers come from"),
+    "body": Table(
+        {
+            "mass": Quantity("mass", check=positive),
+            "length": Quantity("length", check=positive, doc="body length L"),
+            "wing_base_height": Quantity(
+                "length", extra_units=_length_or_fraction,
+                check=in_range(-1.0, 1.0, unit="m"),
+                doc="l1: height of the wing bases above the centre of mass (l̂1 in body lengths)",
+            ),
+            "free_body_angle": Quantity("angle", check=in_range(-math.pi / 2, math.pi / 2, unit="deg", scale=DEG),
+                                        doc="χ0: body pitch relative to the horizontal stroke plane"),
+            "inertia": Table(
+                {
+                    "Ixx": Quantity("inertia", check=positive),
+                    "Iyy": Quantity("inertia", check=positive),
+                    "Izz": Quantity("inertia", check=positive),
+                    "Ixz": Quantity("inertia", required=False, default=0.0),
+                },
+                doc="about the body axes through the CoM; the tensor is [[Ixx,0,-Ixz],[0,Iyy,0],[-Ixz,0,Izz]]",
+            ),
+        }
+    ),
+    "wing": Table(
+        {
+            "length": Quantity("length", check=positive, doc="R: wing length (base to tip)"),
+            "mean_chord": Quantity("length", check=positive, doc="c̄: mean chord"),
+            "r1": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂1(S): first moment of area / R"),
+            "r2": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂2(S)"),
+            "r3": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂3(S)"),
+        }
+    ),
+    "kinematics": Table(
+        {
+            "flap_frequency": Quantity("frequency", check=positive, doc="n"),
+            "stroke_amplitude": Quantity("angle", check=in_range(0.0, math.pi, lo_open=True, unit="deg", scale=DEG),
+                                         doc="Φ: peak-to-peak stroke amplitude"),
+            "stroke_offset": Quantity("angle", required=False, default=0.0,
+                                      check=in_range(-math.pi / 2, math.pi / 2, lo_open=True, hi_open=True,
+                                                     unit="deg", scale=DEG),
+                                      doc="φ0: mean stroke angle (positive toward dorsal)"),
+            "split_cycle": Number(required=False, default=0.5,
+                                  check=in_range(0.0, 1.0, lo_open=True, hi_open=True),
+                                  doc="σ: downstroke share of the cycle"),
+            "rotation_amplitude": Quantity("angle", required=False, default=60 * DEG,
+                                           check=in_range(0.0, math.pi / 2, unit="deg", scale=DEG),
+                                           doc="η: α = 90° − η|sin θ|"),
+        }
+    ),
+    "environment": Table(
+        {
+            "air_density": Quantity("density", required=False, default=1.2, check=positive),
+            "gravity": Quantity("acceleration", required=False, default=9.81, check=positive),
+        },
+        required=False,
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A flapping-wing vehicle at hover, all fields SI.
+
+    Attributes
+    ----------
+    mass : float — body mass [kg]
+    body_length : float — L [m]
+    wing_base_height : float — l1, wing bases above the CoM [m]
+    free_body_angle : float — χ0 [rad]
+    Ixx, Iyy, Izz, Ixz : float — inertia about the body axes [kg·m²]
+    wing_length : float — R [m]
+    mean_chord : float — c̄ [m]
+    r1, r2, r3 : float — nondimensional radii of the first three area moments [-]
+    flap_frequency : float — n [Hz]
+    stroke_amplitude : float — Φ, peak to peak [rad]
+    stroke_offset : float — φ0 [rad]
+    split_cycle : float — σ [-]
+    rotation_amplitude : float — η [rad]
+    air_density : float — ρ [kg/m³]
+    gravity : float — g [m/s²]
+    """
+
+    name: str
+    source: str
+    mass: float
+    body_length: float
+    wing_base_height: float
+    free_body_angle: float
+    Ixx: float
+    Iyy: float
+    Izz: float
+    Ixz: float
+    wing_length: float
+    mean_chord: float
+    r1: float
+    r2: float
+    r3: float
+    flap_frequency: float
+    stroke_amplitude: float
+    stroke_offset: float = 0.0
+    split_cycle: float = 0.5
+    rotation_amplitude: float = 60 * DEG
+    air_density: float = 1.2
+    gravity: float = 9.81
+    label: str = ""
+    path: str | None = field(default=None, compare=False)
+
+    # -- derived quantities -------------------------------------------------------
+    @property
+    def weight(self) -> float:
+        """m·g [N]."""
+        return self.mass * self.gravity
+
+    @property
+    def aspect_ratio(self) -> float:
+        """AR = 2R/c̄ (both wings) [-]."""
+        return 2.0 * self.wing_length / self.mean_chord
+
+    @property
+    def mean_flapping_speed(self) -> float:
+        """U = 2ΦnR·r̂2, the paper's reference speed [m/s]."""
+        return 2.0 * self.stroke_amplitude * self.flap_frequency * self.wing_length * self.r2
+
+    @property
+    def inertia_matrix(self) -> np.ndarray:
+        """The 3×3 inertia tensor about the CoM in body axes [kg·m²]."""
+        return np.array([[self.Ixx, 0.0, -self.Ixz], [0.0, self.Iyy, 0.0], [-self.Ixz, 0.0, self.Izz]])
+
+    @property
+    def wingbeat_period(self) -> float:
+        """1/n [s]."""
+        return 1.0 / self.flap_frequency
+
+    def with_kinematics(self, **changes: float) -> "Vehicle":
+        """A copy with some fields replaced (e.g. ``stroke_amplitude=2.5``), re-validated."""
+        new = replace(self, **changes)
+        _check_physics(new, self.path or "<vehicle>")
+        return new
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain SI values, for JSON output."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "path"}
+        out.update(weight=self.weight, aspect_ratio=self.aspect_ratio, mean_flapping_speed=self.mean_flapping_speed)
+        return out
+
+
+def _check_physics(v: Vehicle, where: str) -> None:
+    """Checks that involve more than one value."""
+    def fail(key: str, msg: str) -> None:
+        raise VehicleFileError(f"{where}: {key}: {msg}")
+
+    if not (v.r1 < v.r2 < v.r3 <= 1.0):
+        fail("wing.r1, wing.r2, wing.r3",
+             f"({v.r1:g}, {v.r2:g}, {v.r3:g}) must satisfy r1 < r2 < r3 <= 1")
+    eig = np.linalg.eigvalsh(v.inertia_matrix)
+    if eig.min() <= 0:
+        fail("body.inertia",
+             f"tensor [[Ixx,0,-Ixz],[0,Iyy,0],[-Ixz,0,Izz]] with Ixx={v.Ixx:g}, Iyy={v.Iyy:g}, Izz={v.Izz:g}, "
+             f"Ixz={v.Ixz:g} kg*m^2 is not positive definite (smallest eigenvalue {eig.min():g}); "
+             "need Ixx*Izz > Ixz^2")
+    for key, value in (("kinematics.stroke_amplitude", v.stroke_amplitude),):
+        if not 0 < value <= math.pi:
+            fail(key, f"{value / DEG:g} deg must be in (0, 180] deg")
+    if not 0 < v.split_cycle < 1:
+        fail("kinematics.split_cycle", f"{v.split_cycle:g} must be in (0, 1)")
+    for key in ("mass", "body_length", "wing_length", "mean_chord", "flap_frequency", "air_density", "gravity"):
+        value = getattr(v, key)
+        if not (math.isfinite(value) and value > 0):
+            fail(key, f"{value!r} must be a finite number > 0")
+
+
+def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
+    """Validate an already-parsed vehicle file (a dict) and build the :class:`Vehicle`."""
+    d = Validator(path, VehicleFileError).table(data, SCHEMA)
+    body, wing, kin, env = d["body"], d["wing"], d["kinematics"], d["environment"]
+    vehicle = Vehicle(
+        name=d["name"], label=d["label"] or d["name"], source=d["source"],
+        mass=body["mass"], body_length=body["length"], wing_base_height=body["wing_base_height"],
+        free_body_angle=body["free_body_angle"],
+        Ixx=body["inertia"]["Ixx"], Iyy=body["inertia"]["Iyy"], Izz=body["inertia"]["Izz"],
+        Ixz=body["inertia"]["Ixz"],
+        wing_length=wing["length"], mean_chord=wing["mean_chord"], r1=wing["r1"], r2=wing["r2"], r3=wing["r3"],
+        flap_frequency=kin["flap_frequency"], stroke_amplitude=kin["stroke_amplitude"],
+        stroke_offset=kin["stroke_offset"], split_cycle=kin["split_cycle"],
+        rotation_amplitude=kin["rotation_amplitude"],
+        air_density=env["air_density"], gravity=env["gravity"], path=str(path),
+    )
+    _check_physics(vehicle, str(path))
+    return vehicle
+
+
+def load_vehicle(spec: str | Path) -> Vehicle:
+    """Load a vehicle by bundled name (``"fruit_fly"``) or by path to a TOML file.
+
+    Raises
+    ------
+    VehicleFileError
+        naming the file, the key, the value and what is allowed.
+    """
+    if isinstance(spec, Vehicle):
+        return spec
+    path = _files.resolve(spec, "plants", VehicleFileError)
+    return parse_vehicle(_files.read_toml(path, VehicleFileError), path)
+
+
+def bundled_vehicles() -> list[str]:
+    """Names of the bundled vehicle files."""
+    return _files.bundled_names("plants")

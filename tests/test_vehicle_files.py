@@ -1,0 +1,136 @@
+"""Vehicle files: bundled ones load; every kind of bad input gets its named error."""
+
+import math
+import re
+
+import pytest
+
+from mavctl.errors import VehicleFileError
+from mavctl.vehicle import bundled_vehicles, load_vehicle
+
+from conftest import ROOT, SPECIES
+
+
+def test_bundled_vehicles_are_the_papers_four():
+    assert set(SPECIES) <= set(bundled_vehicles())
+
+
+def test_table_ii_values_in_si(species):
+    v = load_vehicle(species)
+    expected = {  # Table II, converted by hand: mass g→kg, lengths mm→m, Φ deg→rad
+        "fruit_fly": (9.6e-7, 2.39e-3, 0.8e-3, 218, 140, 0.20 * 2.5e-3, 45),
+        "hawkmoth": (1.62e-3, 48.8e-3, 18.6e-3, 26, 98, 0.27 * 39.5e-3, 50),
+        "stalk_eyed_fly": (7.0e-6, 4.46e-3, 0.94e-3, 170, 140, 0.25 * 6.23e-3, 70),
+        "bumblebee": (1.75e-4, 13.2e-3, 4.01e-3, 155, 116, 0.21 * 18.6e-3, 57.5),
+    }[species]
+    m, R, c, n, Phi, l1, chi = expected
+    assert v.mass == pytest.approx(m)
+    assert v.wing_length == pytest.approx(R)
+    assert v.mean_chord == pytest.approx(c)
+    assert v.flap_frequency == pytest.approx(n)
+    assert v.stroke_amplitude == pytest.approx(math.radians(Phi))
+    assert v.wing_base_height == pytest.approx(l1)
+    assert v.free_body_angle == pytest.approx(math.radians(chi))
+    assert v.source and "Table II" in v.source
+
+
+def test_load_by_path_equals_load_by_name():
+    assert load_vehicle(ROOT / "plants" / "hawkmoth.toml") == load_vehicle("hawkmoth")
+    assert load_vehicle(str(ROOT / "plants" / "hawkmoth.toml")) == load_vehicle("hawkmoth")
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "vehicle.toml"
+    path.write_text(text)
+    return path
+
+
+def _sub(text, pattern, repl):
+    new, count = re.subn(pattern, repl, text, count=1, flags=re.M)
+    assert count == 1, pattern
+    return new
+
+
+CASES = [
+    # (id, pattern, replacement, key named in the error, words the error must hold)
+    ("mass zero", r"^mass = .*$", 'mass = { value = 0, unit = "g" }', "body.mass", ["0", "> 0"]),
+    ("mass negative", r"^mass = .*$", 'mass = { value = -1e-3, unit = "g" }', "body.mass", ["-0.001", "> 0"]),
+    ("body length negative", r"^length = \{ value = 2.5.*$", 'length = { value = -2.5, unit = "mm" }',
+     "body.length", ["-2.5", "> 0"]),
+    ("wing length zero", r"^length = \{ value = 2.39.*$", 'length = { value = 0, unit = "mm" }',
+     "wing.length", ["> 0"]),
+    ("chord negative", r"^mean_chord = .*$", 'mean_chord = { value = -0.8, unit = "mm" }', "wing.mean_chord",
+     ["> 0"]),
+    ("frequency zero", r"^flap_frequency = .*$", 'flap_frequency = { value = 0, unit = "Hz" }',
+     "kinematics.flap_frequency", ["> 0"]),
+    ("amplitude zero", r"^stroke_amplitude = .*$", 'stroke_amplitude = { value = 0, unit = "deg" }',
+     "kinematics.stroke_amplitude", ["(0, 180]"]),
+    ("amplitude above 180", r"^stroke_amplitude = .*$", 'stroke_amplitude = { value = 181, unit = "deg" }',
+     "kinematics.stroke_amplitude", ["181", "(0, 180]"]),
+    ("amplitude in rad above pi", r"^stroke_amplitude = .*$", 'stroke_amplitude = { value = 3.2, unit = "rad" }',
+     "kinematics.stroke_amplitude", ["3.2", "(0, 180]"]),
+    ("r1 above r2", r"^r1 = .*$", "r1 = 0.56", "wing.r1, wing.r2, wing.r3", ["r1 < r2 < r3"]),
+    ("r2 above r3", r"^r2 = .*$", "r2 = 0.60", "wing.r1, wing.r2, wing.r3", ["r1 < r2 < r3"]),
+    ("r3 above 1", r"^r3 = .*$", "r3 = 1.2", "wing.r3", ["1.2", "(0, 1]"]),
+    ("inertia not positive definite", r"^Ixz = .*$", 'Ixz = { value = -4e-13, unit = "kg*m^2" }',
+     "body.inertia", ["not positive definite"]),
+    ("inertia diagonal negative", r"^Iyy = .*$", 'Iyy = { value = -5.06e-13, unit = "kg*m^2" }',
+     "body.inertia.Iyy", ["> 0"]),
+    ("nan", r"^mass = .*$", 'mass = { value = nan, unit = "g" }', "body.mass", ["not a finite number"]),
+    ("inf", r"^r2 = .*$", "r2 = inf", "wing.r2", ["not a finite number"]),
+    ("missing key", r"^mass = .*$\n", "", "body.mass", ["missing required key"]),
+    ("missing section", r"^\[wing\]$", "[wings]", "wings", ["unknown key"]),
+    ("unknown key", r"^r3 = .*$", "r3 = 0.59\nr4 = 0.7", "wing.r4", ["unknown key", "allowed"]),
+    ("wrong type number", r"^r1 = .*$", 'r1 = "0.49"', "wing.r1", ["expected a number", "str"]),
+    ("wrong type string", r"^name = .*$", "name = 3", "name", ["expected a string"]),
+    ("bool is not a number", r"^r1 = .*$", "r1 = true", "wing.r1", ["expected a number"]),
+    ("unit missing", r"^mass = .*$", "mass = 9.6e-4", "body.mass", ["unit"]),
+    ("unit wrong kind", r"^mass = .*$", 'mass = { value = 9.6e-4, unit = "mm" }', "body.mass",
+     ["'mm'", "allowed: kg, g, mg"]),
+    ("split cycle outside", r"^split_cycle = .*$", "split_cycle = 1.0", "kinematics.split_cycle", ["(0, 1)"]),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_validation_errors_name_file_key_and_value(tmp_path, fruit_fly_text, case):
+    _id, pattern, repl, key, words = case
+    path = _write(tmp_path, _sub(fruit_fly_text, pattern, repl))
+    with pytest.raises(VehicleFileError) as info:
+        load_vehicle(path)
+    message = str(info.value)
+    assert str(path) in message
+    assert key in message
+    for word in words:
+        assert word in message, (word, message)
+    assert "\n" not in message
+
+
+def test_not_toml(tmp_path):
+    path = _write(tmp_path, "this is [not toml\n")
+    with pytest.raises(VehicleFileError, match="not valid TOML"):
+        load_vehicle(path)
+
+
+def test_missing_file_and_unknown_name(tmp_path):
+    with pytest.raises(VehicleFileError, match="no such file"):
+        load_vehicle(tmp_path / "absent.toml")
+    with pytest.raises(VehicleFileError, match="bundled.*fruit_fly"):
+        load_vehicle("dragonfly")
+
+
+def test_units_convert(tmp_path, fruit_fly_text):
+    text = _sub(fruit_fly_text, r"^mass = .*$", 'mass = { value = 0.96, unit = "mg" }')
+    text = _sub(text, r"^stroke_amplitude = .*$", f'stroke_amplitude = {{ value = {math.radians(140)!r}, unit = "rad" }}')
+    text = _sub(text, r"^wing_base_height = .*$", 'wing_base_height = { value = 0.5, unit = "mm" }')
+    v = load_vehicle(_write(tmp_path, text))
+    ref = load_vehicle("fruit_fly")
+    assert v.mass == pytest.approx(ref.mass)
+    assert v.stroke_amplitude == pytest.approx(ref.stroke_amplitude)
+    assert v.wing_base_height == pytest.approx(ref.wing_base_height)
+
+
+def test_optional_sections_default(tmp_path, fruit_fly_text):
+    text = fruit_fly_text.split("[environment]")[0]
+    text = _sub(text, r"^split_cycle = .*$\n", "")
+    v = load_vehicle(_write(tmp_path, text))
+    assert v.air_density == 1.2 and v.gravity == 9.81 and v.split_cycle == 0.5
