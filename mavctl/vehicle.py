@@ -81,6 +81,19 @@ SCHEMA: dict[str, Any] = {
                                            doc="η: α = 90° − η|sin θ|"),
         }
     ),
+    "trim": Table(
+        {
+            "variable": String(required=False, default="stroke_amplitude",
+                               choices=("stroke_amplitude", "flap_frequency"),
+                               doc="the kinematic parameter that carries the weight at hover trim"),
+            "max_stroke_amplitude": Quantity("angle", required=False, default=math.pi,
+                                             check=in_range(0.0, math.pi, lo_open=True, unit="deg", scale=DEG),
+                                             doc="upper limit of Φ for trim"),
+            "max_flap_frequency": Quantity("frequency", required=False, default=math.inf, check=positive,
+                                           doc="upper limit of n for trim"),
+        },
+        required=False,
+    ),
     "environment": Table(
         {
             "air_density": Quantity("density", required=False, default=1.2, check=positive),
@@ -112,6 +125,9 @@ class Vehicle:
     rotation_amplitude : float — η [rad]
     air_density : float — ρ [kg/m³]
     gravity : float — g [m/s²]
+    trim_variable : str — "stroke_amplitude" or "flap_frequency": what carries the weight
+    max_stroke_amplitude : float — trim limit of Φ [rad]
+    max_flap_frequency : float — trim limit of n [Hz]
     """
 
     name: str
@@ -136,6 +152,9 @@ class Vehicle:
     rotation_amplitude: float = 60 * DEG
     air_density: float = 1.2
     gravity: float = 9.81
+    trim_variable: str = "stroke_amplitude"
+    max_stroke_amplitude: float = math.pi
+    max_flap_frequency: float = math.inf
     label: str = ""
     path: str | None = field(default=None, compare=False)
 
@@ -206,7 +225,7 @@ def _check_physics(v: Vehicle, where: str) -> None:
 def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
     """Validate an already-parsed vehicle file (a dict) and build the :class:`Vehicle`."""
     d = Validator(path, VehicleFileError).table(data, SCHEMA)
-    body, wing, kin, env = d["body"], d["wing"], d["kinematics"], d["environment"]
+    body, wing, kin, env, trim = d["body"], d["wing"], d["kinematics"], d["environment"], d["trim"]
     vehicle = Vehicle(
         name=d["name"], label=d["label"] or d["name"], source=d["source"],
         mass=body["mass"], body_length=body["length"], wing_base_height=body["wing_base_height"],
@@ -217,7 +236,9 @@ def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
         flap_frequency=kin["flap_frequency"], stroke_amplitude=kin["stroke_amplitude"],
         stroke_offset=kin["stroke_offset"], split_cycle=kin["split_cycle"],
         rotation_amplitude=kin["rotation_amplitude"],
-        air_density=env["air_density"], gravity=env["gravity"], path=str(path),
+        air_density=env["air_density"], gravity=env["gravity"], trim_variable=trim["variable"],
+        max_stroke_amplitude=trim["max_stroke_amplitude"], max_flap_frequency=trim["max_flap_frequency"],
+        path=str(path),
     )
     _check_physics(vehicle, str(path))
     return vehicle

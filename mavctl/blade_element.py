@@ -1,0 +1,361 @@
+"""Wingbeat-resolved quasi-steady blade-element (strip) model of both wings.
+
+For the kinematic parameters of each wing (conventions §2) and the body's velocity
+relative to the air, the instantaneous aerodynamic force and moment about the CoM at
+phase t̂ are summed over spanwise strips (conventions §3).  Per strip at radius r of a
+wing on side s (left +1, right −1) with stroke angle φ::
+
+    e_r = (−sin φ, s cos φ, 0)        span
+    e_φ = (−cos φ, −s sin φ, 0)       stroke tangent (direction of increasing φ)
+    P   = (0, 0, l1) + r e_r          strip position relative to the CoM
+    V   = r φ̇ e_φ + ν + ω × P         strip velocity relative to the air
+          (ω × (r e_r) only, with the wing-base translation neglected as in the paper)
+    V_t = V·e_φ,  V_z = V·e_z,  U² = V_t² + V_z²   (spanwise component ignored)
+    α   = α_geo − atan2(V_z, s_m V_t)  (s_m = −1 on the downstroke, +1 on the upstroke)
+    dF  = ½ ρ c(r) dr C_N(α) U² e_n,  e_n = −sin α_geo s_m e_φ + cos α_geo e_z
+          (normal-force form; the lift/drag form uses C_L, C_D about the velocity)
+    dM  = P × dF
+
+Strips sit at the nodes of a Gauss–Jacobi rule whose weights are a chord distribution
+that reproduces the vehicle's r̂1, r̂2 and r̂3 exactly (a beta distribution tilted by the
+exponential of a cubic), so derivatives about hover — which depend on the chord only through those
+moments — come out exact with four strips or more.
+
+One symbolic (CasADi) model serves everything: the instantaneous wrench for
+wingbeat-resolved simulation, its cycle average, and exact Jacobians of the average with
+respect to the body velocity (stability derivatives) and to every kinematic parameter
+(control derivatives).  The same formulas evaluate on numpy arrays
+(:func:`wing_wrench` with numpy inputs), which the benchmark uses as its baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+from scipy import special
+
+from . import _ops
+from . import coefficients as coef
+from . import kinematics as kin
+from .errors import ArgumentError
+from .vehicle import Vehicle
+
+#: Names of the kinematic parameter vector, in order: the flap frequency, then per wing.
+WING_PARAMETERS: tuple[str, ...] = ("stroke_amplitude", "stroke_offset", "split_cycle", "rotation_amplitude")
+PARAMETERS: tuple[str, ...] = ("flap_frequency",) + tuple(
+    f"{side}_{p}" for side, _ in kin.SIDES for p in WING_PARAMETERS)
+VELOCITIES: tuple[str, ...] = ("u", "v", "w", "p", "q", "r")
+WRENCH: tuple[str, ...] = ("X", "Y", "Z", "L", "M", "N")
+FORCE_MODELS: tuple[str, ...] = ("normal", "lift-drag")
+
+
+# -- chord distribution -----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Strips:
+    """Spanwise strips of one wing.
+
+    radii : (N,) array — strip radius from the wing base [m]
+    areas : (N,) array — strip area c(r)·dr [m²]; sums to the wing area c̄R
+    shape : ChordShape — the continuous chord distribution the strips sample
+    """
+
+    radii: np.ndarray
+    areas: np.ndarray
+    shape: "ChordShape"
+
+    def moment_radius(self, k: int, wing_length: float) -> float:
+        """r̂_k(S) of the strips: (Σ A r^k / (S R^k))^(1/k) [-]."""
+        S = self.areas.sum()
+        return float((np.dot(self.areas, self.radii**k) / (S * wing_length**k)) ** (1.0 / k))
+
+
+@dataclass(frozen=True)
+class ChordShape:
+    """ĉ(r̂) = r̂^(p−1) (1 − r̂)^(q−1) · exp(λ0 + λ1 r̂ + λ2 r̂² + λ3 r̂³), ∫ĉ dr̂ = 1.
+
+    Ellington's (1984) beta distribution fitted to r̂1 and r̂2, tilted by the exponential
+    of a cubic so that r̂1, r̂2 and r̂3 all hold: the distribution closest to the beta (in
+    relative entropy) with those three moments.  Positive everywhere, zero at root and tip.
+    """
+
+    p: float
+    q: float
+    tilt: tuple[float, float, float, float]
+
+    def __call__(self, rhat):
+        rhat = np.asarray(rhat, dtype=float)
+        return rhat ** (self.p - 1) * (1 - rhat) ** (self.q - 1) * np.exp(np.polyval(self.tilt[::-1], rhat))
+
+
+def _beta_fit(r1: float, r2: float) -> tuple[float, float]:
+    """Ellington's beta parameters (p, q) from r̂1 and r̂2."""
+    spread = r2**2 - r1**2
+    p = r1 * (r1 * (1 - r1) / spread - 1)
+    q = (1 - r1) * (r1 * (1 - r1) / spread - 1)
+    if not (p > 0 and q > 0):
+        raise ArgumentError(f"r1={r1:g}, r2={r2:g} admit no beta chord distribution (need r2^2 - r1^2 < r1(1 - r1))")
+    return p, q
+
+
+def _tilt(nodes: np.ndarray, weights: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float]:
+    """λ1..λ3 with Σ w exp(λ·φ(r)) φ(r) / Σ w exp(λ·φ(r)) = target, φ = (r, r², r³); and log-normaliser.
+
+    Newton's method on the convex dual log Σ w exp(λ·φ) − λ·target.
+    """
+    phi = np.stack([nodes, nodes**2, nodes**3], axis=1)
+    lam = np.zeros(3)
+
+    def dual(l):
+        z = phi @ l
+        zmax = z.max()
+        e = weights * np.exp(z - zmax)
+        return np.log(e.sum()) + zmax - l @ target, e / e.sum()
+
+    f, prob = dual(lam)
+    for _ in range(200):
+        mean = prob @ phi
+        grad = mean - target
+        if np.max(np.abs(grad)) < 1e-14:
+            break
+        cov = (phi - mean).T @ ((phi - mean) * prob[:, None])
+        step = np.linalg.lstsq(cov, grad, rcond=None)[0]
+        t = 1.0
+        while True:  # backtracking; near the optimum rounding hides descent, so accept a full step there
+            f_new, prob_new = dual(lam - t * step)
+            if f_new <= f - 1e-4 * t * grad @ step or np.max(np.abs(grad)) < 1e-9 or t < 1e-12:
+                break
+            t *= 0.5
+        lam, f, prob = lam - t * step, f_new, prob_new
+    if np.max(np.abs(prob @ phi - target)) > 1e-12 or not np.all(np.isfinite(lam)):
+        raise ArgumentError(f"no positive chord distribution on these strips has the moments {target.tolist()}")
+    z = phi @ lam
+    return lam, -float(np.log(np.dot(weights, np.exp(z))))
+
+
+def chord_shape(r1: float, r2: float, r3: float, n_points: int = 200) -> ChordShape:
+    """The continuous chord distribution with area moments r̂1, r̂2, r̂3 (see :class:`ChordShape`)."""
+    p, q = _beta_fit(r1, r2)
+    x, w = special.roots_jacobi(n_points, q - 1.0, p - 1.0)
+    nodes = 0.5 * (1.0 + x)
+    weights = w * 0.5 ** (p + q - 1.0)  # ∫0^1 r^(p−1)(1−r)^(q−1) f(r) dr
+    lam, lam0 = _tilt(nodes, weights, np.array([r1, r2**2, r3**3]))
+    return ChordShape(float(p), float(q), (lam0, *map(float, lam)))
+
+
+def strips(vehicle: Vehicle, n_strips: int) -> Strips:
+    """Gauss–Jacobi strips whose areas reproduce r̂1, r̂2, r̂3 exactly (n_strips ≥ 4).
+
+    The nodes are those of the beta distribution's Gauss rule; the tilt is solved on these
+    very nodes, so the strips' own moments are exact at any resolution and converge to
+    :func:`chord_shape` as the strips refine.
+    """
+    if n_strips < 4:
+        raise ArgumentError(f"need at least 4 strips to match three area moments exactly, got {n_strips}")
+    p, q = _beta_fit(vehicle.r1, vehicle.r2)
+    x, w = special.roots_jacobi(n_strips, q - 1.0, p - 1.0)
+    rhat = 0.5 * (1.0 + x)
+    lam, lam0 = _tilt(rhat, w, np.array([vehicle.r1, vehicle.r2**2, vehicle.r3**3]))
+    weights = w * np.exp(lam0 + rhat * lam[0] + rhat**2 * lam[1] + rhat**3 * lam[2])
+    weights /= weights.sum()
+    S = vehicle.mean_chord * vehicle.wing_length
+    return Strips(radii=rhat * vehicle.wing_length, areas=weights * S,
+                  shape=chord_shape(vehicle.r1, vehicle.r2, vehicle.r3))
+
+
+# -- the instantaneous wrench of one wing -------------------------------------------------
+
+def wing_wrench(phase, velocity, wing: kin.WingKinematics, flap_frequency, side_sign: int,
+                radii, areas, *, wing_base_height: float, air_density: float,
+                neglect_base_translation: bool = False, force_model: str = "normal"):
+    """Force and moment about the CoM of one wing at phase t̂, in body axes.
+
+    Parameters
+    ----------
+    phase : t̂ ∈ [0, 1) [-]
+    velocity : 6 components (u, v, w, p, q, r) of the body relative to the air [m/s, rad/s]
+    wing : WingKinematics (fields may be CasADi symbols)
+    flap_frequency : n [Hz]
+    side_sign : +1 left, −1 right
+    radii, areas : strip radii [m] and areas [m²]: numpy arrays (vectorised) or sequences
+        (one symbolic term per strip)
+    wing_base_height : l1 [m];  air_density : ρ [kg/m³]
+
+    Returns
+    -------
+    tuple of 6 — (X, Y, Z, L, M, N) [N, N·m]; numpy arrays broadcast over ``phase``
+    """
+    u, v, w, p, q, r = velocity
+    s = side_sign
+    phi = kin.stroke_angle(phase, wing)
+    phidot = kin.stroke_rate(phase, wing, flap_frequency)
+    alpha_geo = kin.angle_of_attack(phase, wing)
+    s_m = _ops.where(phase < wing.split_cycle, -1.0 + 0 * phase, 1.0 + 0 * phase)  # direction of stroke motion
+    sphi, cphi = _ops.sin(phi), _ops.cos(phi)
+    er = (-sphi, s * cphi, 0.0)
+    ephi = (-cphi, -s * sphi, 0.0)
+    l1 = wing_base_height
+    # velocity of the wing base: ν + ω × (0, 0, l1) unless neglected
+    bx, by = (u, v) if neglect_base_translation else (u + q * l1, v - p * l1)
+    bz = w
+    # ω × e_r (per unit radius)
+    wx = q * er[2] - r * er[1]
+    wy = r * er[0] - p * er[2]
+    wz = p * er[1] - q * er[0]
+    ca_, sa_ = _ops.cos(alpha_geo), _ops.sin(alpha_geo)
+    # normal direction, fixed to the chord
+    en = (-sa_ * s_m * ephi[0], -sa_ * s_m * ephi[1], ca_)
+    symbolic = _ops.is_symbolic(phase, u, wing.stroke_amplitude, flap_frequency)
+    if symbolic:
+        terms = [(float(ri), float(ai)) for ri, ai in zip(radii, areas)]
+    else:
+        shape = np.shape(phase)
+        terms = [(np.asarray(radii).reshape((-1,) + (1,) * len(shape)),
+                  np.asarray(areas).reshape((-1,) + (1,) * len(shape)))]
+    out = [0.0] * 6
+    for ri, ai in terms:
+        Vx = ri * phidot * ephi[0] + bx + ri * wx
+        Vy = ri * phidot * ephi[1] + by + ri * wy
+        Vz = bz + ri * wz
+        Vt = Vx * ephi[0] + Vy * ephi[1]
+        U2 = Vt * Vt + Vz * Vz
+        a = s_m * Vt
+        alpha = alpha_geo - _ops.atan2(Vz, a)
+        qd = 0.5 * air_density * ai * U2
+        if force_model == "normal":
+            fn = qd * coef.normal_coefficient(alpha)
+            Fx, Fy, Fz = fn * en[0], fn * en[1], fn * en[2]
+        else:  # lift-drag about the chordwise-plane velocity (a along s_m e_φ, Vz along e_z)
+            Um = _ops.sqrt(U2 + 1e-300)
+            cl, cd = coef.lift_coefficient(alpha), coef.drag_coefficient(alpha)
+            along = (-cd * a - cl * Vz) / Um   # component along s_m e_φ
+            up = (-cd * Vz + cl * a) / Um       # component along e_z
+            Fx = qd * along * s_m * ephi[0]
+            Fy = qd * along * s_m * ephi[1]
+            Fz = qd * up
+        Px, Py, Pz = ri * er[0], ri * er[1], l1 + ri * er[2]
+        for k, value in enumerate((Fx, Fy, Fz, Py * Fz - Pz * Fy, Pz * Fx - Px * Fz, Px * Fy - Py * Fx)):
+            out[k] = out[k] + value
+    if not symbolic:
+        out = [np.sum(o, axis=0) for o in out]
+    return tuple(out)
+
+
+# -- the symbolic model ---------------------------------------------------------------------
+
+def parameter_vector(kinematics: kin.Kinematics) -> np.ndarray:
+    """Kinematics as the vector :data:`PARAMETERS`."""
+    vals = [kinematics.flap_frequency]
+    for _side, _s, wing in kinematics.wings():
+        vals += [getattr(wing, p) for p in WING_PARAMETERS]
+    return np.array(vals, dtype=float)
+
+
+def kinematics_from_vector(x) -> kin.Kinematics:
+    """Inverse of :func:`parameter_vector` (entries may be CasADi symbols)."""
+    wings = [kin.WingKinematics(*[x[1 + 4 * i + j] for j in range(4)]) for i in range(2)]
+    return kin.Kinematics(x[0], wings[0], wings[1])
+
+
+@dataclass(frozen=True)
+class BladeElementModel:
+    """The strip model of a vehicle's wing pair, with symbolic averages and Jacobians.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    n_strips : int — spanwise strips per wing (Gauss–Jacobi; ≥ 3)
+    points_per_halfstroke : int — Gauss–Legendre nodes per half-stroke for cycle averages
+    neglect_base_translation : bool — drop ω × (0, 0, l1) from the strip velocity (the paper)
+    force_model : str — "normal" (default, matches the closed forms) or "lift-drag"
+    """
+
+    vehicle: Vehicle
+    n_strips: int = 6
+    points_per_halfstroke: int = 24
+    neglect_base_translation: bool = False
+    force_model: str = "normal"
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        if self.force_model not in FORCE_MODELS:
+            raise ArgumentError(f"force_model {self.force_model!r} is not known (allowed: {', '.join(FORCE_MODELS)})")
+        if self.points_per_halfstroke < 2:
+            raise ArgumentError(f"points_per_halfstroke must be >= 2, got {self.points_per_halfstroke}")
+
+    @cached_property
+    def strips(self) -> Strips:
+        return strips(self.vehicle, self.n_strips)
+
+    def _wing(self, phase, nu, wing, n, s):
+        return wing_wrench(phase, nu, wing, n, s, self.strips.radii, self.strips.areas,
+                           wing_base_height=self.vehicle.wing_base_height, air_density=self.vehicle.air_density,
+                           neglect_base_translation=self.neglect_base_translation, force_model=self.force_model)
+
+    @cached_property
+    def instantaneous(self) -> ca.Function:
+        """CasADi ``wrench(phase, velocity[6], params[9]) -> [6]`` at one phase of the beat."""
+        phase = ca.SX.sym("phase")
+        nu = ca.SX.sym("velocity", 6)
+        x = ca.SX.sym("params", len(PARAMETERS))
+        k = kinematics_from_vector(x)
+        total = [0] * 6
+        for _side, s, wing in k.wings():
+            part = self._wing(phase, [nu[i] for i in range(6)], wing, k.flap_frequency, s)
+            total = [a + b for a, b in zip(total, part)]
+        return ca.Function("instantaneous_wrench", [phase, nu, x], [ca.vertcat(*total)],
+                           ["phase", "velocity", "params"], ["wrench"])
+
+    @cached_property
+    def averaged(self) -> ca.Function:
+        """CasADi ``wrench(velocity[6], params[9]) -> [6]``: the cycle average.
+
+        Each wing is averaged over its own beat with Gauss–Legendre nodes on each
+        half-stroke placed at t̂ = σ·x and σ + (1 − σ)·x, so the split cycle σ enters the
+        nodes symbolically and derivatives with respect to it are exact.
+        """
+        nu = ca.SX.sym("velocity", 6)
+        x = ca.SX.sym("params", len(PARAMETERS))
+        k = kinematics_from_vector(x)
+        g, gw = np.polynomial.legendre.leggauss(self.points_per_halfstroke)
+        g01, w01 = 0.5 * (g + 1.0), 0.5 * gw
+        total = [0] * 6
+        for _side, s, wing in k.wings():
+            sig = wing.split_cycle
+            for xk, wk in zip(g01, w01):
+                for t, weight in ((sig * xk, sig * wk), (sig + (1 - sig) * xk, (1 - sig) * wk)):
+                    part = self._wing(t, [nu[i] for i in range(6)], wing, k.flap_frequency, s)
+                    total = [a + weight * b for a, b in zip(total, part)]
+        return ca.Function("averaged_wrench", [nu, x], [ca.vertcat(*total)], ["velocity", "params"], ["wrench"])
+
+    @cached_property
+    def averaged_jacobians(self) -> ca.Function:
+        """CasADi ``(velocity, params) -> (wrench, ∂wrench/∂velocity [6×6], ∂wrench/∂params [6×9])``."""
+        nu = ca.SX.sym("velocity", 6)
+        x = ca.SX.sym("params", len(PARAMETERS))
+        f = self.averaged(nu, x)
+        return ca.Function("averaged_jacobians", [nu, x], [f, ca.jacobian(f, nu), ca.jacobian(f, x)],
+                           ["velocity", "params"], ["wrench", "d_velocity", "d_params"])
+
+    # -- numeric conveniences ---------------------------------------------------------
+    def mean_wrench(self, kinematics: kin.Kinematics, velocity=(0, 0, 0, 0, 0, 0)) -> np.ndarray:
+        """Cycle-averaged (X, Y, Z, L, M, N) [N, N·m]."""
+        return np.array(self.averaged(np.asarray(velocity, float), parameter_vector(kinematics))).ravel()
+
+    def wrench(self, phase: float, kinematics: kin.Kinematics, velocity=(0, 0, 0, 0, 0, 0)) -> np.ndarray:
+        """Instantaneous (X, Y, Z, L, M, N) at phase t̂ [N, N·m]."""
+        return np.array(self.instantaneous(phase, np.asarray(velocity, float), parameter_vector(kinematics))).ravel()
+
+    def stability_jacobian(self, kinematics: kin.Kinematics, velocity=(0, 0, 0, 0, 0, 0)) -> np.ndarray:
+        """∂(X, Y, Z, L, M, N)/∂(u, v, w, p, q, r) of the cycle average, exact, SI (6×6)."""
+        _f, J, _P = self.averaged_jacobians(np.asarray(velocity, float), parameter_vector(kinematics))
+        return np.array(J)
+
+    def parameter_jacobian(self, kinematics: kin.Kinematics, velocity=(0, 0, 0, 0, 0, 0)) -> np.ndarray:
+        """∂(X, Y, Z, L, M, N)/∂(:data:`PARAMETERS`) of the cycle average, exact, SI (6×9)."""
+        _f, _J, P = self.averaged_jacobians(np.asarray(velocity, float), parameter_vector(kinematics))
+        return np.array(P)

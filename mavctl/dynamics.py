@@ -1,0 +1,192 @@
+"""Nonlinear 6-DOF rigid-body dynamics with flapping-wing aerodynamics and wind.
+
+The 12 states of conventions §5, ``u v w p q r phi_b theta_b psi_b x y z``::
+
+    m (ν̇ + ω × ν) = F_aero(ν − Rᵀ w, ω) + m Rᵀ (0, 0, −g)        (eqs. 24a–c)
+    J ω̇ + ω × J ω = M_aero(ν − Rᵀ w, ω)                          (eqs. 24d–f)
+    Euler rates (Z-Y-X):  φ̇ = p + (q sin φ + r cos φ) tan θ,  θ̇ = q cos φ − r sin φ,
+                          ψ̇ = (q sin φ + r cos φ) / cos θ          (eqs. 24g–h and ψ)
+    (ẋ, ẏ, ż) = R ν       (world frame, z up)
+
+with R = Rz(ψ) Ry(θ) Rx(φ) (body → world), ν = (u, v, w) the body velocity over ground,
+and w = (w_x, w_y, w_z) the wind velocity in the world frame, so gusts act through the
+airspeed.  The aerodynamic wrench is either (a) cycle-averaged
+(:class:`AveragedDynamics`) or (b) resolved within the wingbeat, time-periodic
+(:class:`ResolvedDynamics`).  Both integrate one wingbeat at a time, as the control
+is held for a beat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from . import _ops
+from . import blade_element as be
+from .signals import STATES
+from .vehicle import Vehicle
+
+N_STATES = len(STATES)
+
+
+def rotation_body_to_world(phi, theta, psi):
+    """R = Rz(ψ)·Ry(θ)·Rx(φ) as a 3×3 nested tuple (numpy or CasADi entries)."""
+    cf, sf = _ops.cos(phi), _ops.sin(phi)
+    ct, st = _ops.cos(theta), _ops.sin(theta)
+    cp, sp = _ops.cos(psi), _ops.sin(psi)
+    return ((ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
+            (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
+            (-st, sf * ct, cf * ct))
+
+
+def airspeed(x, wind):
+    """(u, v, w, p, q, r) of the body relative to the air: ν − Rᵀ·wind, and ω."""
+    R = rotation_body_to_world(x[6], x[7], x[8])
+    rel = [x[i] - sum(R[j][i] * wind[j] for j in range(3)) for i in range(3)]
+    return [rel[0], rel[1], rel[2], x[3], x[4], x[5]]
+
+
+def rigid_body_rhs(x, wrench, vehicle: Vehicle):
+    """ẋ (12 entries) for state ``x`` and aerodynamic ``wrench`` (X, Y, Z, L, M, N) in body axes."""
+    u, v, w, p, q, r, phi, theta, psi = (x[i] for i in range(9))
+    m, g = vehicle.mass, vehicle.gravity
+    X, Y, Z, L, M, N = (wrench[i] for i in range(6))
+    R = rotation_body_to_world(phi, theta, psi)
+    gb = [-g * R[2][i] for i in range(3)]  # Rᵀ (0, 0, −g)
+    udot = X / m + gb[0] - (q * w - r * v)
+    vdot = Y / m + gb[1] - (r * u - p * w)
+    wdot = Z / m + gb[2] - (p * v - q * u)
+    Ixx, Iyy, Izz, Ixz = vehicle.Ixx, vehicle.Iyy, vehicle.Izz, vehicle.Ixz
+    # J ω̇ = M − ω × Jω with J = [[Ixx,0,−Ixz],[0,Iyy,0],[−Ixz,0,Izz]]
+    hx, hy, hz = Ixx * p - Ixz * r, Iyy * q, Izz * r - Ixz * p
+    tx = L - (q * hz - r * hy)
+    ty = M - (r * hx - p * hz)
+    tz = N - (p * hy - q * hx)
+    D = Ixx * Izz - Ixz**2
+    pdot = (Izz * tx + Ixz * tz) / D
+    qdot = ty / Iyy
+    rdot = (Ixz * tx + Ixx * tz) / D
+    sf, cf = _ops.sin(phi), _ops.cos(phi)
+    phidot = p + (q * sf + r * cf) * _ops.tan(theta)
+    thetadot = q * cf - r * sf
+    psidot = (q * sf + r * cf) / _ops.cos(theta)
+    pos = [sum(R[i][j] * x[j] for j in range(3)) for i in range(3)]
+    return [udot, vdot, wdot, pdot, qdot, rdot, phidot, thetadot, psidot, *pos]
+
+
+def _rk4(f, x, h):
+    k1 = f(x, 0.0)
+    k2 = f(x + 0.5 * h * k1, 0.5)
+    k3 = f(x + 0.5 * h * k2, 0.5)
+    k4 = f(x + h * k3, 1.0)
+    return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@dataclass(frozen=True)
+class AveragedDynamics:
+    """Model (a): the cycle-averaged wrench of a blade-element model.
+
+    ``rhs(x[12], params[9], wind[3]) -> ẋ[12]`` is a CasADi function; ``beat(x, params,
+    wind) -> x`` integrates one wingbeat (duration 1/n) with ``steps_per_beat`` RK4 steps.
+    """
+
+    model: be.BladeElementModel
+    steps_per_beat: int = 4
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def vehicle(self) -> Vehicle:
+        return self.model.vehicle
+
+    @cached_property
+    def rhs(self) -> ca.Function:
+        x = ca.SX.sym("x", N_STATES)
+        params = ca.SX.sym("params", len(be.PARAMETERS))
+        wind = ca.SX.sym("wind", 3)
+        nu = ca.vertcat(*airspeed([x[i] for i in range(N_STATES)], [wind[i] for i in range(3)]))
+        wrench = self.model.averaged(nu, params)
+        xdot = ca.vertcat(*rigid_body_rhs([x[i] for i in range(N_STATES)], wrench, self.vehicle))
+        return ca.Function("averaged_rhs", [x, params, wind], [xdot], ["x", "params", "wind"], ["xdot"])
+
+    @cached_property
+    def beat(self) -> ca.Function:
+        x = ca.MX.sym("x", N_STATES)
+        params = ca.MX.sym("params", len(be.PARAMETERS))
+        wind = ca.MX.sym("wind", 3)
+        h = 1.0 / (params[0] * self.steps_per_beat)
+        f = lambda xx, _frac: self.rhs(xx, params, wind)  # noqa: E731
+        xk = x
+        for _ in range(self.steps_per_beat):
+            xk = _rk4(f, xk, h)
+        return ca.Function("averaged_beat", [x, params, wind], [xk], ["x", "params", "wind"], ["x_next"])
+
+    def linearize(self, params: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        """∂ẋ/∂x at ``x0`` (default hover) for kinematic parameters ``params``, no wind."""
+        x = ca.SX.sym("x", N_STATES)
+        J = ca.Function("A", [x], [ca.jacobian(self.rhs(x, params, np.zeros(3)), x)])
+        return np.array(J(np.zeros(N_STATES) if x0 is None else x0))
+
+
+@dataclass(frozen=True)
+class ResolvedDynamics:
+    """Model (b): the instantaneous, time-periodic wrench of a blade-element model.
+
+    ``rhs(x[12], phase, params[9], wind[3]) -> ẋ[12]``.  ``beat(x, params, wind) ->
+    (x_next, x_mean)`` integrates one wingbeat with ``steps_per_beat`` RK4 steps in phase
+    (dx/dt̂ = ẋ/n, so a beat is t̂ ∈ [0, 1) whatever n is) and also returns the state
+    averaged over the beat (trapezoidal), for comparison with the averaged model.
+    """
+
+    model: be.BladeElementModel
+    steps_per_beat: int = 40
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def vehicle(self) -> Vehicle:
+        return self.model.vehicle
+
+    @cached_property
+    def rhs(self) -> ca.Function:
+        x = ca.SX.sym("x", N_STATES)
+        phase = ca.SX.sym("phase")
+        params = ca.SX.sym("params", len(be.PARAMETERS))
+        wind = ca.SX.sym("wind", 3)
+        nu = ca.vertcat(*airspeed([x[i] for i in range(N_STATES)], [wind[i] for i in range(3)]))
+        wrench = self.model.instantaneous(phase, nu, params)
+        xdot = ca.vertcat(*rigid_body_rhs([x[i] for i in range(N_STATES)], wrench, self.vehicle))
+        return ca.Function("resolved_rhs", [x, phase, params, wind], [xdot],
+                           ["x", "phase", "params", "wind"], ["xdot"])
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """One RK4 step in phase: (x, phase0, params, wind) -> (x_next)."""
+        x = ca.SX.sym("x", N_STATES)
+        t0 = ca.SX.sym("phase0")
+        params = ca.SX.sym("params", len(be.PARAMETERS))
+        wind = ca.SX.sym("wind", 3)
+        h = 1.0 / self.steps_per_beat
+        f = lambda xx, frac: self.rhs(xx, t0 + frac * h, params, wind) / params[0]  # noqa: E731
+        return ca.Function("resolved_step", [x, t0, params, wind], [_rk4(f, x, h)])
+
+    @cached_property
+    def beat(self) -> ca.Function:
+        M = self.steps_per_beat
+        x = ca.MX.sym("x", N_STATES)
+        params = ca.MX.sym("params", len(be.PARAMETERS))
+        wind = ca.MX.sym("wind", 3)
+        phases = np.arange(M) / M
+        acc = self.step.mapaccum("resolved_steps", M)
+        traj = acc(x, ca.DM(phases).T, ca.repmat(params, 1, M), ca.repmat(wind, 1, M))
+        x_next = traj[:, -1]
+        # trapezoidal mean of the state over the beat: nodes x0, x1 … xM
+        x_mean = (0.5 * x + ca.sum2(traj[:, :-1]) + 0.5 * x_next) / M
+        return ca.Function("resolved_beat", [x, params, wind], [x_next, x_mean],
+                           ["x", "params", "wind"], ["x_next", "x_mean"])
+
+
+def hover_state() -> np.ndarray:
+    """The hover reference state (all zero)."""
+    return np.zeros(N_STATES)
