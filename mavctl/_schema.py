@@ -26,6 +26,8 @@ UNITS: dict[str, dict[str, float]] = {
     "speed": {"m/s": 1.0},
     "angular_rate": {"rad/s": 1.0, "deg/s": math.pi / 180.0},
     "time": {"s": 1.0, "ms": 1e-3},
+    "frequency_rate": {"Hz/s": 1.0},
+    "per_second": {"1/s": 1.0},
 }
 
 
@@ -62,6 +64,17 @@ class String:
     required: bool = True
     default: str | None = None
     choices: tuple[str, ...] | None = None
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class StringList:
+    """A list of strings, each one of ``choices`` (if given), without repeats."""
+
+    required: bool = True
+    default: tuple[str, ...] | None = None
+    choices: tuple[str, ...] | None = None
+    min_length: int = 0
     doc: str = ""
 
 
@@ -136,7 +149,13 @@ class Validator:
                 if getattr(spec, "required", True):
                     self.fail(name, "missing required key")
                 if isinstance(spec, Table):
-                    out[key] = self.table({}, spec.schema, name, {}) if spec.item is None else {}
+                    # an absent optional table: its defaults, or None if it has required keys
+                    has_required = any(getattr(f, "required", True) and not isinstance(f, Table)
+                                       for f in spec.schema.values())
+                    if spec.item is not None:
+                        out[key] = {}
+                    else:
+                        out[key] = None if has_required else self.table({}, spec.schema, name, {})
                 else:
                     out[key] = spec.default
                 ctx[name] = out[key]
@@ -168,6 +187,18 @@ class Validator:
             if spec.choices is not None and raw not in spec.choices:
                 self.fail(name, f"{raw!r} is not allowed (allowed: {', '.join(spec.choices)})")
             return raw
+        if isinstance(spec, StringList):
+            if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+                self.fail(name, f"expected a list of strings, got {raw!r}")
+            if spec.choices is not None:
+                for x in raw:
+                    if x not in spec.choices:
+                        self.fail(name, f"{x!r} is not allowed (allowed: {', '.join(spec.choices)})")
+            if len(set(raw)) != len(raw):
+                self.fail(name, f"{raw!r} names an entry twice")
+            if len(raw) < spec.min_length:
+                self.fail(name, f"needs at least {spec.min_length} entries, got {len(raw)}")
+            return tuple(raw)
         if isinstance(spec, Bool):
             if not isinstance(raw, bool):
                 self.fail(name, f"expected true or false, got {raw!r}")

@@ -74,9 +74,22 @@ def format_analysis(result) -> str:
         row = f"  {k:5} {nd:9.3f} " + (f"{ref[k]:7.2f} " if ref else "")
         row += f"{result.derivatives.as_dict()[k]:12.4e}  {DERIVATIVE_UNITS[k]}"
         lines.append(row)
-    for key, label in (("lift_over_weight", "mean lift / weight"),):
-        if key in result.extra:
-            lines.append(f"  {label}: {result.extra[key]:.4f}")
+    ex = result.extra
+    if "trim" in ex:
+        lines.append(f"  at hover trim: {ex['trim']['trim_variable']} = {_fmt_si(ex['trim']['trim_variable'], ex['trim']['value'])}")
+    if "lift_over_weight" in ex:
+        lines.append(f"  mean lift / weight at these kinematics: {ex['lift_over_weight']:.4f}")
+    if "closed_form_comparison" in ex:
+        worst = max(ex["closed_form_comparison"].items(), key=lambda kv: abs(kv[1]["relative_difference"]))
+        lines.append(f"  vs closed forms: largest difference {worst[0]} {worst[1]['relative_difference']:+.2%}"
+                     f" (base translation {'neglected' if ex['neglect_base_translation'] else 'included'})")
+        big = ex["couplings"]["largest"]
+        lines.append(f"  largest coupling the closed forms call zero: {big['name']}+ = {big['value']:.3g}")
+    if "base_translation" in ex:
+        bt = ex["base_translation"]
+        lines.append(f"  base translation adds {bt['M_q_change_vs_closed_form']:+.4f} to M_q+ "
+                     f"(paper eq. 34 estimate {bt['M_q_change_eq34']:+.4f}) and "
+                     f"{bt['L_p_change_vs_closed_form']:+.4f} to L_p+ (eq. 35: {bt['L_p_change_eq35']:+.4f})")
     lines += ["", "Modes (λ in 1/s; λ/n per wingbeat)"]
     lines.append(f"  {'#':>2} {'subsystem':12} {'λ':>20} {'λ/n':>18} " + (f"{'paper λ':>18} " if ref4 else "")
                  + f"{'kind':12} {'stable':6} {'t_half/t_double':>15} {'period':>9}")
@@ -92,14 +105,95 @@ def format_analysis(result) -> str:
     return "\n".join(lines)
 
 
+def _fmt_si(variable: str, value: float) -> str:
+    if variable in ("stroke_amplitude", "stroke_offset", "rotation_amplitude"):
+        return f"{math.degrees(value):.4f} deg ({value:.6f} rad)"
+    if variable == "flap_frequency":
+        return f"{value:.4f} Hz"
+    return f"{value:.6g}"
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .analysis import analyze
 
-    result = analyze(args.plant, method=args.method)
+    result = analyze(args.plant, method=args.method, neglect_base_translation=args.neglect_base_translation,
+                     trimmed=args.trimmed)
     if args.json:
         print_json(result.to_dict())
     else:
         print(format_analysis(result))
+    return 0
+
+
+# -- trim -----------------------------------------------------------------------------
+
+def _cmd_trim(args: argparse.Namespace) -> int:
+    from .trim import trim
+    from .vehicle import load_vehicle
+
+    vehicle = load_vehicle(args.plant)
+    result = trim(vehicle, variable=args.variable)
+    data = {"plant": vehicle.name, **result.to_dict()}
+    if args.json:
+        print_json(data)
+        return 0
+    k = result.kinematics
+    lines = [f"{vehicle.name}: hover trim (blade-element model)",
+             f"  trim variable: {result.trim_variable} = {_fmt_si(result.trim_variable, result.value)}",
+             f"  lift / weight at the file's kinematics: {result.lift_over_weight_untrimmed:.4f}",
+             f"  stroke amplitude {_fmt_si('stroke_amplitude', k.left.stroke_amplitude)}, "
+             f"stroke offset {_fmt_si('stroke_offset', k.left.stroke_offset)}, "
+             f"flap frequency {k.flap_frequency:.4f} Hz, split cycle {k.left.split_cycle:g}",
+             "  residual (forces / weight, moments / (weight * R)): "
+             + ", ".join(f"{n} {val:.1e}" for n, val in data["residual"].items()),
+             f"  Newton iterations: {result.iterations}"]
+    print("\n".join(lines))
+    return 0
+
+
+# -- plant ----------------------------------------------------------------------------
+
+def _matrix_lines(M: np.ndarray, rows, cols, width: int = 11) -> list[str]:
+    lines = ["  " + " " * 9 + "".join(f"{c[:width - 1]:>{width}}" for c in cols)]
+    for name, row in zip(rows, np.asarray(M)):
+        lines.append(f"  {name:9}" + "".join(f"{x:{width}.3g}" for x in row))
+    return lines
+
+
+def _cmd_plant(args: argparse.Namespace) -> int:
+    from .plant import build_plant, dominant_control_derivatives
+
+    inputs = tuple(args.inputs.split(",")) if args.inputs else None
+    plant = build_plant(args.plant, method=args.method, inputs=inputs)
+    data = plant.to_dict(discrete=args.discrete, input_delay=args.input_delay)
+    if args.json:
+        print_json(data)
+        return 0
+    A, B = np.asarray(data["A"]), np.asarray(data["B"])
+    kind = f"discrete, dt = 1 wingbeat = {plant.dt:.6g} s" if args.discrete else "continuous"
+    lines = [f"{plant.vehicle.name}: hover plant ({kind}; A from the {plant.method} model, "
+             "B from the blade-element model)",
+             f"  trim: {plant.trim.trim_variable} = {_fmt_si(plant.trim.trim_variable, plant.trim.value)}", "",
+             "A (SI)"]
+    lines += _matrix_lines(A, data["states"], data["states"])
+    lines += ["", "B (SI)"] + _matrix_lines(B, data["states"], plant.inputs, width=14)
+    lines += ["", "Dominant control derivatives (forces / weight, moments / (weight * R) per unit input)"]
+    for name, d in dominant_control_derivatives(plant).items():
+        lines.append(f"  {name:30} -> {d['component']}: {d['normalised'][d['component']]:+.4g}")
+    lines += ["", "Controllability (PBH, per mode)"]
+    for m in plant.controllability:
+        z = m.eigenvalue
+        lines.append(f"  {m.name:40} λ = {z.real:9.4g}{z.imag:+9.4g}j  x{m.multiplicity}  "
+                     f"{'controllable' if m.controllable else 'UNCONTROLLABLE'}"
+                     f"{'' if m.stable else (', marginal' if abs(z) < 1e-9 else ', unstable')}")
+    lines.append(f"  controllable: {plant.controllable}; stabilizable: {plant.stabilizable}")
+    diffs = data["A_differences"]["entries"]
+    lines += ["", "Analytical vs blade-element A (largest relative differences)"]
+    for e in diffs[:6]:
+        rel = "new (closed forms: 0)" if e["relative"] is None else f"{e['relative']:+.1%}"
+        lines.append(f"  A[{e['row']}, {e['col']}]: analytical {e['analytical']:.4g}, "
+                     f"blade-element {e['blade_element']:.4g}  ({rel})")
+    print("\n".join(lines))
     return 0
 
 
@@ -121,8 +215,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("plant", metavar="PLANT", help="bundled vehicle name (e.g. fruit_fly) or path to a vehicle TOML file")
     p.add_argument("--method", choices=METHODS, default="analytical",
                    help="how the derivatives are computed: analytical = the paper's closed forms (default)")
+    p.add_argument("--neglect-base-translation", action="store_true",
+                   help="blade-element only: neglect the wing-base velocity caused by body rotation, as the "
+                        "paper's closed forms do")
+    p.add_argument("--trimmed", action="store_true",
+                   help="analyse at the hover trim instead of the vehicle file's (the paper's) kinematics")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(func=_cmd_analyze)
+
+    p = sub.add_parser("trim", help="hover trim on the blade-element model",
+                       description="Find the wing kinematics at which the cycle-averaged blade-element wrench "
+                                   "balances the weight with zero moment. The trim variable (stroke amplitude by "
+                                   "default, or flap frequency) comes from the vehicle file's [trim] table; the "
+                                   "stroke offset zeroes the pitch moment.")
+    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    p.add_argument("--variable", choices=("stroke_amplitude", "flap_frequency"), default=None,
+                   help="override the vehicle file's trim variable")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_trim)
+
+    p = sub.add_parser("plant", help="linear hover plant: A, B, controllability",
+                       description="The 12-state linear hover plant at trim with wing-kinematic inputs: A from "
+                                   "the analytical (closed-form) or blade-element model, B from the exact "
+                                   "derivatives of the averaged blade-element wrench, PBH controllability per mode.")
+    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    p.add_argument("--method", choices=("analytical", "blade-element"), default="analytical",
+                   help="source of A: analytical = the paper's closed forms at the trimmed kinematics (default); "
+                        "blade-element = the exact Jacobian of the strip model")
+    p.add_argument("--inputs", default=None, metavar="LIST",
+                   help="comma-separated input names (default: the vehicle file's [actuators] inputs)")
+    p.add_argument("--discrete", action="store_true",
+                   help="zero-order hold over one wingbeat (dt = 1/n): A and B are the discrete matrices")
+    p.add_argument("--input-delay", action="store_true",
+                   help="with --discrete: one wingbeat of input delay (augments the state)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_plant)
     return parser
 
 

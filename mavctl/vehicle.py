@@ -20,12 +20,39 @@ from typing import Any
 import numpy as np
 
 from . import _files
-from ._schema import Number, Quantity, String, Table, Validator, in_range, positive
+from ._schema import Number, Quantity, String, StringList, Table, Validator, in_range, positive
 from .errors import VehicleFileError
 
 DEG = math.pi / 180.0
 
 _length_or_fraction = {"body_length": lambda ctx: ctx["body.length"]}
+
+#: Control inputs a vehicle file may give limits for, and the kind of their values.
+ACTUATOR_KINDS: dict[str, str] = {
+    "stroke_amplitude": "angle", "stroke_amplitude_differential": "angle", "stroke_offset": "angle",
+    "split_cycle_differential": "number", "flap_frequency": "frequency",
+}
+#: Defaults (SI) where a file gives no [actuators] table: range ± about trim, rate per second.
+ACTUATOR_DEFAULT_RANGE: dict[str, float] = {
+    "stroke_amplitude": 15 * DEG, "stroke_amplitude_differential": 10 * DEG, "stroke_offset": 15 * DEG,
+    "split_cycle_differential": 0.1, "flap_frequency": math.nan,  # flap frequency: ±10% of n
+}
+DEFAULT_INPUTS: tuple[str, ...] = ("stroke_amplitude", "stroke_amplitude_differential", "stroke_offset",
+                                   "split_cycle_differential")
+
+
+def _actuator_schema(kind: str) -> dict[str, Any]:
+    if kind == "number":
+        value = lambda **kw: Number(**kw)  # noqa: E731
+        rate = Quantity("per_second", required=False, default=math.inf, check=positive, doc="rate limit")
+    else:
+        value = lambda **kw: Quantity(kind, **kw)  # noqa: E731
+        rate = Quantity("angular_rate" if kind == "angle" else "frequency_rate", required=False,
+                        default=math.inf, check=positive, doc="rate limit")
+    return {"min": value(check=lambda x: None if x < 0 else "must be < 0 (a perturbation below trim)"),
+            "max": value(check=lambda x: None if x > 0 else "must be > 0 (a perturbation above trim)"),
+            "rate": rate}
+
 
 #: The schema of a vehicle file (version 1).
 SCHEMA: dict[str, Any] = {
@@ -94,6 +121,14 @@ SCHEMA: dict[str, Any] = {
         },
         required=False,
     ),
+    "actuators": Table(
+        {
+            "inputs": StringList(required=False, default=DEFAULT_INPUTS, choices=tuple(ACTUATOR_KINDS), min_length=1,
+                                 doc="the control inputs the vehicle has, in order"),
+            **{name: Table(_actuator_schema(kind), required=False) for name, kind in ACTUATOR_KINDS.items()},
+        },
+        required=False,
+    ),
     "environment": Table(
         {
             "air_density": Quantity("density", required=False, default=1.2, check=positive),
@@ -128,6 +163,9 @@ class Vehicle:
     trim_variable : str — "stroke_amplitude" or "flap_frequency": what carries the weight
     max_stroke_amplitude : float — trim limit of Φ [rad]
     max_flap_frequency : float — trim limit of n [Hz]
+    inputs : tuple[str] — the control inputs (conventions §5)
+    actuator_limits : tuple of (input, min, max, rate) — perturbation range about trim and
+        rate limit per second, SI; see :meth:`limits`
     """
 
     name: str
@@ -155,6 +193,8 @@ class Vehicle:
     trim_variable: str = "stroke_amplitude"
     max_stroke_amplitude: float = math.pi
     max_flap_frequency: float = math.inf
+    inputs: tuple[str, ...] = DEFAULT_INPUTS
+    actuator_limits: tuple[tuple[str, float, float, float], ...] = ()
     label: str = ""
     path: str | None = field(default=None, compare=False)
 
@@ -183,6 +223,14 @@ class Vehicle:
     def wingbeat_period(self) -> float:
         """1/n [s]."""
         return 1.0 / self.flap_frequency
+
+    def limits(self, name: str) -> tuple[float, float, float]:
+        """(min, max, rate) of an input's perturbation about trim, SI (file value or default)."""
+        for entry, lo, hi, rate in self.actuator_limits:
+            if entry == name:
+                return lo, hi, rate
+        r = 0.1 * self.flap_frequency if name == "flap_frequency" else ACTUATOR_DEFAULT_RANGE[name]
+        return -r, r, math.inf
 
     def with_kinematics(self, **changes: float) -> "Vehicle":
         """A copy with some fields replaced (e.g. ``stroke_amplitude=2.5``), re-validated."""
@@ -226,6 +274,14 @@ def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
     """Validate an already-parsed vehicle file (a dict) and build the :class:`Vehicle`."""
     d = Validator(path, VehicleFileError).table(data, SCHEMA)
     body, wing, kin, env, trim = d["body"], d["wing"], d["kinematics"], d["environment"], d["trim"]
+    act = d["actuators"]
+    limits = []
+    for name in ACTUATOR_KINDS:
+        if act.get(name):
+            lo, hi, rate = act[name]["min"], act[name]["max"], act[name]["rate"]
+            if lo is None or hi is None:
+                raise VehicleFileError(f"{path}: actuators.{name}: needs both min and max")
+            limits.append((name, lo, hi, rate))
     vehicle = Vehicle(
         name=d["name"], label=d["label"] or d["name"], source=d["source"],
         mass=body["mass"], body_length=body["length"], wing_base_height=body["wing_base_height"],
@@ -238,7 +294,7 @@ def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
         rotation_amplitude=kin["rotation_amplitude"],
         air_density=env["air_density"], gravity=env["gravity"], trim_variable=trim["variable"],
         max_stroke_amplitude=trim["max_stroke_amplitude"], max_flap_frequency=trim["max_flap_frequency"],
-        path=str(path),
+        inputs=act["inputs"], actuator_limits=tuple(limits), path=str(path),
     )
     _check_physics(vehicle, str(path))
     return vehicle
