@@ -1,0 +1,176 @@
+"""Controller specs: TOML files in ``controllers/``, validated once.
+
+A spec names the controller type and holds its weights or target poles, horizon,
+constraints and sample time.  Every default is scaled from the vehicle, so one spec
+works on every vehicle without tuning:
+
+- Bryson's rule for weights: the largest allowed excursion of each state — velocities
+  as a fraction of the mean flapping speed U = 2ΦnR r̂2, rates in rad per wingbeat,
+  angles in degrees, positions in wing lengths R — and of each input as a fraction of
+  its actuator range;
+- target poles as damping ratio and natural frequency in rad per wingbeat (ω·/n), or a
+  settling time in wingbeats;
+- the sample time in wingbeats (1/n).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .. import _files
+from .._schema import Bool, Number, Quantity, String, Table, Validator, in_range, positive
+from ..errors import SpecFileError
+
+TYPES: tuple[str, ...] = ("lqr", "pole_placement", "mpc", "nmpc")
+DEG = math.pi / 180
+
+_positive_number = lambda default, doc="": Number(required=False, default=default, check=positive, doc=doc)  # noqa: E731
+
+_AXIS = {
+    "damping_ratio": Number(required=False, default=0.7, check=in_range(0.0, 1.0, lo_open=True)),
+    "natural_frequency": Number(required=False, default=None, check=positive,
+                                doc="ω_n in rad per wingbeat (ω_n / n)"),
+    "settling_wingbeats": Number(required=False, default=None, check=positive,
+                                 doc="2% settling time in wingbeats; sets ω_n = 4 / (ζ T_s)"),
+    "spread": Number(required=False, default=1.3, check=in_range(1.0, 10.0, lo_open=True),
+                     doc="ratio between the natural frequencies of successive pole pairs of the axis"),
+}
+
+SCHEMA: dict[str, Any] = {
+    "schema": Number(required=False, default=1, integer=True, check=lambda v: None if v == 1 else "must be 1"),
+    "name": String(),
+    "type": String(choices=TYPES),
+    "description": String(required=False, default=""),
+    "time": String(required=False, default="discrete", choices=("discrete", "continuous")),
+    "sample_wingbeats": Number(required=False, default=1, integer=True, check=in_range(1, 100),
+                               doc="sample time in wingbeats"),
+    "design_model": String(required=False, default="analytical", choices=("analytical", "blade-element"),
+                           doc="where the design plant's A comes from"),
+    "integral_action": Bool(required=False, default=False, doc="integrate the position error (x, y, z)"),
+    "weights": Table({
+        "velocity": _positive_number(0.1, "largest velocity excursion, × U"),
+        "rate": _positive_number(0.05, "largest body rate, rad per wingbeat"),
+        "attitude": Quantity("angle", required=False, default=10 * DEG, check=positive),
+        "heading": Quantity("angle", required=False, default=20 * DEG, check=positive),
+        "position": _positive_number(1.0, "largest position error, × R"),
+        "position_integral": _positive_number(20.0, "largest integrated position error, × R × wingbeats"),
+        "input": _positive_number(0.5, "largest input, × the actuator's half range"),
+    }, required=False),
+    "poles": Table({
+        "placement": String(required=False, default="specification", choices=("specification", "direct")),
+        "heave": Table(dict(_AXIS), required=False),
+        "longitudinal": Table(dict(_AXIS), required=False),
+        "lateral": Table(dict(_AXIS), required=False),
+    }, required=False),
+    "mpc": Table({
+        "horizon": Number(required=False, default=20, integer=True, check=in_range(1, 500)),
+        "attitude_bound": Quantity("angle", required=False, default=30 * DEG, check=positive),
+        "soft_constraints": Bool(required=False, default=True),
+        "soft_penalty": _positive_number(1e4, "weight of the slack on the state bounds"),
+        "rate_limits": Bool(required=False, default=True, doc="enforce the vehicle's input rate limits"),
+        "max_iterations": Number(required=False, default=4000, integer=True, check=in_range(1, 10**7)),
+        "tolerance": _positive_number(1e-7, "OSQP eps_abs and eps_rel"),
+    }, required=False),
+    "nmpc": Table({
+        "horizon": Number(required=False, default=10, integer=True, check=in_range(1, 200)),
+        "solver": String(required=False, default="sqpmethod", choices=("sqpmethod", "ipopt", "fatrop")),
+        "max_iterations": Number(required=False, default=1, integer=True, check=in_range(1, 1000),
+                                 doc="SQP iterations per step (1 = real-time iteration)"),
+        "points_per_halfstroke": Number(required=False, default=4, integer=True, check=in_range(2, 64),
+                                        doc="cycle-average nodes of the prediction model"),
+        "n_strips": Number(required=False, default=4, integer=True, check=in_range(4, 64)),
+        "attitude_bound": Quantity("angle", required=False, default=30 * DEG, check=positive),
+    }, required=False),
+}
+
+
+@dataclass(frozen=True)
+class AxisSpec:
+    damping_ratio: float
+    natural_frequency: float | None  # rad per wingbeat
+    settling_wingbeats: float | None
+    spread: float
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A validated controller spec (see the module docstring; units as in the file)."""
+
+    name: str
+    type: str
+    description: str
+    time: str
+    sample_wingbeats: int
+    design_model: str
+    integral_action: bool
+    weights: dict[str, float]
+    poles: dict[str, Any]
+    mpc: dict[str, Any]
+    nmpc: dict[str, Any]
+    path: str | None = None
+
+    @property
+    def discrete(self) -> bool:
+        return self.time == "discrete"
+
+    def axis(self, name: str) -> AxisSpec:
+        a = self.poles[name]
+        return AxisSpec(a["damping_ratio"], a["natural_frequency"], a["settling_wingbeats"], a["spread"])
+
+
+def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
+    """Validate a parsed spec (a dict) into a :class:`ControllerSpec`."""
+    raw = dict(data)
+    values = None
+    if isinstance(raw.get("poles"), dict) and "values" in raw["poles"]:
+        raw["poles"] = dict(raw["poles"])
+        values = raw["poles"].pop("values")
+    d = Validator(path, SpecFileError).table(raw, SCHEMA)
+    if d["type"] in ("mpc", "nmpc") and d["time"] != "discrete":
+        raise SpecFileError(f"{path}: time: {d['type']} works on the discrete plant; got {d['time']!r}")
+    poles = d["poles"]
+    for axis in ("heave", "longitudinal", "lateral"):
+        a = poles[axis]
+        if a["natural_frequency"] is not None and a["settling_wingbeats"] is not None:
+            raise SpecFileError(f"{path}: poles.{axis}: give natural_frequency or settling_wingbeats, not both")
+        if a["natural_frequency"] is None and a["settling_wingbeats"] is None:
+            a["natural_frequency"] = {"heave": 0.15, "longitudinal": 0.25, "lateral": 0.3}[axis]
+    poles["values"] = None
+    if poles["placement"] == "direct":
+        if values is None:
+            raise SpecFileError(f"{path}: poles.values: placement = \"direct\" needs a list of [re, im] pairs "
+                                "(units of the flap frequency n: per wingbeat)")
+        poles["values"] = _parse_poles(values, path)
+    elif values is not None:
+        raise SpecFileError(f"{path}: poles.values: given, but placement is {poles['placement']!r} (use \"direct\")")
+    return ControllerSpec(name=d["name"], type=d["type"], description=d["description"], time=d["time"],
+                          sample_wingbeats=d["sample_wingbeats"], design_model=d["design_model"],
+                          integral_action=d["integral_action"], weights=d["weights"], poles=poles, mpc=d["mpc"],
+                          nmpc=d["nmpc"], path=str(path))
+
+
+def _parse_poles(values: Any, path) -> list[complex]:
+    if not isinstance(values, list) or not values:
+        raise SpecFileError(f"{path}: poles.values: expected a list of [re, im] pairs, got {values!r}")
+    out = []
+    for k, v in enumerate(values):
+        if (not isinstance(v, list) or len(v) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+            raise SpecFileError(f"{path}: poles.values[{k}]: expected [re, im] with finite numbers, got {v!r}")
+        out.append(complex(v[0], v[1]))
+    return out
+
+
+def load_spec(spec: str | Path) -> ControllerSpec:
+    """Load a controller spec by bundled name (``"lqr"``) or by path."""
+    if isinstance(spec, ControllerSpec):
+        return spec
+    path = _files.resolve(spec, "controllers", SpecFileError)
+    return parse_spec(_files.read_toml(path, SpecFileError), path)
+
+
+def bundled_specs() -> list[str]:
+    return _files.bundled_names("controllers")
