@@ -268,14 +268,21 @@ class BladeElementModel:
     Parameters
     ----------
     vehicle : Vehicle
-    n_strips : int — spanwise strips per wing (Gauss–Jacobi; ≥ 3)
-    points_per_halfstroke : int — Gauss–Legendre nodes per half-stroke for cycle averages
+    n_strips : int — spanwise strips per wing (Gauss–Jacobi; ≥ 4).  Any n_strips ≥ 4 gives
+        the hover wrench and its derivatives exactly (the strips match r̂1..r̂3); away from
+        hover 4 and 6 strips differ by < 1e-4 (benchmarks/stroke_resolved.py).
+    points_per_halfstroke : int — Gauss–Legendre nodes per half-stroke for cycle averages.
+        24 (default) puts hover derivatives and trim within ~1e-9 of converged.  Away from
+        hover the integrand has kinks where the flow over a strip reverses near the stroke
+        reversals, so convergence there is algebraic: 12 nodes keep the averaged wrench
+        within ~2e-5 of the weight of a 48-node average at perturbations of 0.1 U and
+        0.1 rad per beat (what the averaged closed-loop fidelity uses, for speed)
     neglect_base_translation : bool — drop ω × (0, 0, l1) from the strip velocity (the paper)
     force_model : str — "normal" (default, matches the closed forms) or "lift-drag"
     """
 
     vehicle: Vehicle
-    n_strips: int = 6
+    n_strips: int = 4
     points_per_halfstroke: int = 24
     neglect_base_translation: bool = False
     force_model: str = "normal"
@@ -284,6 +291,8 @@ class BladeElementModel:
     def __post_init__(self):
         if self.force_model not in FORCE_MODELS:
             raise ArgumentError(f"force_model {self.force_model!r} is not known (allowed: {', '.join(FORCE_MODELS)})")
+        if self.n_strips < 4:
+            raise ArgumentError(f"need at least 4 strips to match three area moments exactly, got {self.n_strips}")
         if self.points_per_halfstroke < 2:
             raise ArgumentError(f"points_per_halfstroke must be >= 2, got {self.points_per_halfstroke}")
 

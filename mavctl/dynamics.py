@@ -90,11 +90,13 @@ class AveragedDynamics:
     """Model (a): the cycle-averaged wrench of a blade-element model.
 
     ``rhs(x[12], params[9], wind[3]) -> ẋ[12]`` is a CasADi function; ``beat(x, params,
-    wind) -> x`` integrates one wingbeat (duration 1/n) with ``steps_per_beat`` RK4 steps.
+    wind) -> x`` integrates one wingbeat (duration 1/n) with ``steps_per_beat`` RK4 steps
+    (2 by default: 20 beats from a 0.05 rad / 0.05 m/s perturbation of the fruit fly end
+    within 5e-6, relative, of 8 steps per beat).
     """
 
     model: be.BladeElementModel
-    steps_per_beat: int = 4
+    steps_per_beat: int = 2
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -137,11 +139,23 @@ class ResolvedDynamics:
     ``rhs(x[12], phase, params[9], wind[3]) -> ẋ[12]``.  ``beat(x, params, wind) ->
     (x_next, x_mean)`` integrates one wingbeat with ``steps_per_beat`` RK4 steps in phase
     (dx/dt̂ = ẋ/n, so a beat is t̂ ∈ [0, 1) whatever n is) and also returns the state
-    averaged over the beat (trapezoidal), for comparison with the averaged model.
+    averaged over the beat (trapezoidal), for comparison with the averaged model.  Note
+    that the hover is a periodic orbit, not a point: a beat started from the all-zero
+    state is off it (the orbit starts at a pitch rate of several rad/s);
+    :func:`mavctl.closed_loop.periodic_orbit` finds it.
+
+    Resolution: ``steps_per_beat=18`` with ``BladeElementModel(vehicle, n_strips=4)`` keeps
+    the wingbeat-averaged response of the fruit fly within 1% of a 4x finer run (16 strips,
+    72 steps) over 20-30 open-loop beats from the periodic hover (pitch, body-velocity and
+    control-input perturbations; ``benchmarks/stroke_resolved.py`` has the study and the
+    speed).  The error is set by the steps: any n_strips >= 4 gives the hover wrench
+    exactly (the strips match r̂1..r̂3), and more strips change the response by < 1e-4.
+    Keep ``steps_per_beat`` even so that the reversals of a symmetric stroke (t̂ = 0, 0.5)
+    fall on step boundaries; odd values are several times less accurate.
     """
 
     model: be.BladeElementModel
-    steps_per_beat: int = 40
+    steps_per_beat: int = 18
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property

@@ -113,18 +113,18 @@ def trim(vehicle: Vehicle, model: be.BladeElementModel | None = None, variable: 
             step = 0.5 * x[cols[0]] / abs(dx[0])
         x[cols] += step * dx[0]
         x[offset_cols] += step * dx[1]
-        if x[cols[0]] > limit * (1 + 1e-12) and iteration > 2:
-            raise TrimError(
-                f"{vehicle.name}: hover trim needs {variable} > {limit * scale:g} {unit} (the limit "
-                f"{'max_stroke_amplitude' if variable == 'stroke_amplitude' else 'max_flap_frequency'} of [trim]); "
-                f"lift/weight is {untrimmed:.3f} at the file's kinematics")
+        if variable == "stroke_amplitude" and x[cols[0]] > 2 * math.pi:
+            raise TrimError(f"{vehicle.name}: hover trim would need a stroke amplitude beyond 360 deg "
+                            f"(lift/weight is {untrimmed:.3f} at the file's kinematics)")
     else:
         raise TrimError(f"{vehicle.name}: trim did not converge in {max_iterations} iterations "
                         f"(residual {np.max(np.abs(r)):.2e})")
     trimmed = be.kinematics_from_vector(x)
     if x[cols[0]] > limit * (1 + 1e-12):
+        key = "max_stroke_amplitude" if variable == "stroke_amplitude" else "max_flap_frequency"
         raise TrimError(f"{vehicle.name}: hover trim needs {variable} = {x[cols[0]] * scale:g} {unit}, above the "
-                        f"limit {limit * scale:g} {unit} of [trim]")
+                        f"limit {key} = {limit * scale:g} {unit} of [trim] (lift/weight is {untrimmed:.3f} at the "
+                        "file's kinematics)")
     if abs(trimmed.left.stroke_offset) + trimmed.left.stroke_amplitude / 2 > math.pi:
         raise TrimError(f"{vehicle.name}: trimmed stroke offset {trimmed.left.stroke_offset * scale:g} deg would "
                         "sweep the wing through the body")
