@@ -311,9 +311,8 @@ def pbh(A: np.ndarray, B: np.ndarray, state_scale: np.ndarray, input_scale: np.n
         s = scipy.linalg.svdvals(M)
         scale = max(s.max(), 1.0)
         rank = int(np.sum(s > rtol * scale))
-        lam_dim = lam / 1.0  # A and As are similar: same eigenvalues
-        out.append(ModeControllability(name=names(lam_dim, As, M), eigenvalue=lam_dim, multiplicity=len(c),
-                                       uncontrollable_dimension=n - rank, stable=lam_dim.real < 0))
+        out.append(ModeControllability(name=names(lam, As, M, n - rank), eigenvalue=lam, multiplicity=len(c),
+                                       uncontrollable_dimension=n - rank, stable=lam.real < 0))
     out.sort(key=lambda m: (-m.eigenvalue.real, m.name))
     return out
 
@@ -326,13 +325,23 @@ def _mode_names(A: np.ndarray, vehicle: Vehicle):
             if m.number is not None:
                 known.append((m.eigenvalue, f"mode {m.number}: {_MODE_NAMES[m.number]}"))
 
-    def name(lam: complex, As: np.ndarray, M: np.ndarray) -> str:
+    def name(lam: complex, As: np.ndarray, M: np.ndarray, uncontrollable: int) -> str:
         for z, label in known:
             if abs(z - lam) <= 1e-6 * max(1.0, abs(z)) or abs(np.conj(z) - lam) <= 1e-6 * max(1.0, abs(z)):
                 return label
-        # otherwise: the states of its (right) eigenvectors
-        _u, _s, vh = np.linalg.svd(lam * np.eye(As.shape[0]) - As)
-        vecs = vh.conj().T[:, -max(1, int(np.sum(_s < 1e-9 * max(_s.max(), 1.0)))):]
+        n = As.shape[0]
+        # right eigenvectors V of the cluster (the states the eigenvalue moves)
+        ul, sv, vh = np.linalg.svd(lam * np.eye(n) - As)
+        k = max(1, int(np.sum(sv < 1e-9 * max(sv.max(), 1.0))))
+        vecs = vh.conj().T[:, -k:]
+        if uncontrollable:
+            # modal coordinates η = Wᴴx (Wᴴ V = I, W the left eigenvectors, wᴴ(λI − A) = 0):
+            # the uncontrollable combinations cᴴη have cᴴ Wᴴ B = 0, and move the state along V c
+            W = ul[:, -k:]
+            W = W @ np.linalg.inv(W.conj().T @ vecs).conj().T
+            Bs = M[:, n:]
+            cu, _cs, _ = np.linalg.svd(W.conj().T @ Bs)
+            vecs = vecs @ cu[:, k - uncontrollable:]
         weight = np.abs(vecs).sum(axis=1)
         dominant = [STATES[i] for i in np.argsort(-weight) if weight[i] > 0.1 * weight.max()]
         kind = "integrator" if abs(lam) < 1e-9 else "mode"
