@@ -131,22 +131,36 @@ class Controller:
         self._xi = np.zeros(len(INTEGRATED))
 
     def _augmented_error(self, x: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
+        """State error for the linear law: the horizontal position error is turned into the
+        heading frame (Rz(−ψ_b)) and the heading error wrapped to (−π, π], so the law —
+        linearised about ψ_b = 0 — means the same at any heading."""
         x = np.asarray(x, dtype=float)
         if x.shape != (len(STATES),):
             raise ValueError(f"state must have {len(STATES)} entries ({' '.join(STATES)}), got shape {x.shape}")
         e = x - (np.zeros(len(STATES)) if reference is None else np.asarray(reference, dtype=float))
+        ix, iy, ipsi = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
+        e[ipsi] = (e[ipsi] + np.pi) % (2 * np.pi) - np.pi
+        c, s = np.cos(x[ipsi]), np.sin(x[ipsi])
+        e[ix], e[iy] = c * e[ix] + s * e[iy], -s * e[ix] + c * e[iy]
         return np.concatenate([e, self._xi]) if self.integral else e
 
-    def _advance_integrators(self, e: np.ndarray) -> None:
-        if self.integral:
-            pos = np.array([e[STATES.index(s)] for s in INTEGRATED])
-            self._xi = self._xi + self.sample_time * pos
+    def _advance_integrators(self, e: np.ndarray, u: np.ndarray | None = None) -> None:
+        """Integrate the position error — unless ``u`` is outside the actuator range
+        (conditional integration: the integrators do not wind up while the inputs saturate)."""
+        if not self.integral:
+            return
+        if u is not None:
+            lim = self.plant.limits
+            if np.any(u > lim.upper) or np.any(u < lim.lower):
+                return
+        pos = np.array([e[STATES.index(s)] for s in INTEGRATED])
+        self._xi = self._xi + self.sample_time * pos
 
     def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         """Input perturbations for state perturbation ``x`` (and reference state) [SI]."""
         e = self._augmented_error(x, reference)
         u = -self.K @ e
-        self._advance_integrators(e)
+        self._advance_integrators(e, u)
         return u
 
     def to_dict(self) -> dict[str, Any]:

@@ -41,16 +41,31 @@ class LQRResult:
         return float(np.linalg.norm(res) / np.linalg.norm(S))
 
 
-def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, dt: float | None) -> LQRResult:
-    """LQR by python-control (``lqr`` or ``dlqr``); stability is checked, never assumed."""
+def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, dt: float | None,
+             state_scale: np.ndarray | None = None, input_scale: np.ndarray | None = None) -> LQRResult:
+    """LQR by python-control (``lqr`` or ``dlqr``); stability is checked, never assumed.
+
+    The Riccati equation is solved in scaled coordinates x̃ = x / state_scale,
+    ũ = u / input_scale (default: the Bryson scales 1/√Q_ii, 1/√R_jj), where the
+    problem is well conditioned even when SI entries span twenty orders of magnitude
+    (an insect's inertia is ~1e-13 kg·m²); K and S are returned in SI.
+    """
+    sx = 1.0 / np.sqrt(np.diag(Q)) if state_scale is None else np.asarray(state_scale, float)
+    su = 1.0 / np.sqrt(np.diag(R)) if input_scale is None else np.asarray(input_scale, float)
+    As = A * sx[None, :] / sx[:, None]
+    Bs = B * su[None, :] / sx[:, None]
+    Qs = Q * sx[:, None] * sx[None, :]
+    Rs = R * su[:, None] * su[None, :]
     try:
         if dt is None:
-            K, S, E = control.lqr(A, B, Q, R)
+            Ks, Ss, _E = control.lqr(As, Bs, Qs, Rs)
         else:
-            K, S, E = control.dlqr(A, B, Q, R)
+            Ks, Ss, _E = control.dlqr(As, Bs, Qs, Rs)
     except Exception as exc:  # python-control / slycot / scipy raise various types
         raise NotStabilizableError(f"LQR synthesis failed: {exc}") from None
-    result = LQRResult(np.asarray(K), np.asarray(S), np.asarray(E), Q, R, A, B, dt)
+    K = su[:, None] * np.asarray(Ks) / sx[None, :]
+    S = np.asarray(Ss) / sx[:, None] / sx[None, :]
+    result = LQRResult(K, S, np.zeros(0), Q, R, A, B, dt)
     cl = np.linalg.eigvals(A - B @ result.K)
     result = LQRResult(result.K, result.S, cl, Q, R, A, B, dt)
     if not result.stable:

@@ -1,12 +1,22 @@
 """Pole placement: targets given directly or from per-axis specifications.
 
-Specification: per axis — heave (w, z), longitudinal (u, q, θ_b, x) and lateral
-(v, p, r, φ_b, y, ψ_b), each with one more pole under integral action — a damping
-ratio ζ and a natural frequency ω_n in rad per wingbeat (or a 2% settling time
-T_s in wingbeats, ω_n = 4/(ζ T_s)).  An axis with k poles gets ⌊k/2⌋ pairs at
-ω_n, ρω_n, ρ²ω_n … (ρ = ``spread``) with damping ζ, and a real pole at the next
-frequency if k is odd.  Discrete designs place z = exp(s·dt).  The gain comes from
-python-control's ``place`` on the state-scaled plant (velocities ÷ U, rates ÷ n,
+Specification, relative to the open-loop modes, per axis — heave (w, z), longitudinal
+(u, q, θ_b, x) and lateral (v, p, r, φ_b, y, ψ_b), each with one more pole under
+integral action:
+
+- the axis's oscillation (mode 2, mode 5; for heave, the w–z pair) is placed with damping
+  ratio ζ at natural frequency ω_n (rad per wingbeat; default the open-loop oscillation's
+  |λ|, i.e. the unstable pair is reflected and damped; or from a 2% settling time T_s in
+  wingbeats, ω_n = 4/(ζ T_s));
+- the stable open-loop subsidences (modes 1, 4, 6) stay where they are — moving them
+  costs control for nothing;
+- the position, heading and integral poles are real, at ``position_frequency`` (rad per
+  wingbeat) times 1, ρ, ρ² … (ρ = ``spread``) so they stay distinct.
+
+Discrete designs place z = exp(s·dt).  Where the plant's axes are decoupled (they are at a symmetric trim) each axis is
+placed on its own, so K is block-diagonal; the gain of a multi-input axis comes from
+python-control's ``place_varga``, of a single-input axis from scipy's ``place_poles``,
+on the state-scaled plant (velocities ÷ U, rates ÷ n,
 positions ÷ R), which keeps the problem well conditioned.
 """
 
@@ -17,29 +27,49 @@ import warnings
 
 import control
 import numpy as np
+import scipy.signal
 
 from ..errors import ArgumentError, NotStabilizableError
 from ..plant import Plant
-from .base import Controller, design_matrices, is_stable
+from .base import Controller, design_matrices, design_state_names, is_stable
 from .spec import ControllerSpec
 
-#: Pole count of each axis without / with integral action.
-AXES: dict[str, tuple[int, int]] = {"heave": (2, 3), "longitudinal": (4, 5), "lateral": (6, 7)}
+def _open_loop_modes(plant: Plant) -> dict[int, complex]:
+    from ..linear import submatrix
+    from ..modes import modal_analysis
+
+    out = {}
+    for sub in ("longitudinal", "lateral"):
+        for m in modal_analysis(submatrix(plant.A, sub), sub, plant.vehicle):
+            if m.number is not None:
+                out[m.number] = m.eigenvalue
+    missing = sorted(set(range(1, 7)) - set(out))
+    if missing:
+        raise ArgumentError(f"{plant.vehicle.name}: pole specification relative to the open loop needs the paper's "
+                            f"six modes; the design plant lacks modes {missing} (give the poles directly)")
+    return out
 
 
-def axis_poles(k: int, zeta: float, omega: float, spread: float) -> list[complex]:
-    """k poles in the s-plane: pairs at ω, ρω, … with damping ζ, and a real pole if k is odd."""
-    poles: list[complex] = []
-    for j in range(k // 2):
-        w = omega * spread**j
-        poles += [complex(-zeta * w, w * math.sqrt(1 - zeta**2)), complex(-zeta * w, -w * math.sqrt(1 - zeta**2))]
-    if k % 2:
-        poles.append(complex(-omega * spread ** (k // 2), 0.0))
-    return poles
+def _pair(zeta: float, omega: float) -> list[complex]:
+    return [complex(-zeta * omega, omega * math.sqrt(1 - zeta**2)),
+            complex(-zeta * omega, -omega * math.sqrt(1 - zeta**2))]
+
+
+#: design states of each axis (integral states named integral_<s>)
+AXIS_STATES: dict[str, tuple[str, ...]] = {
+    "heave": ("w", "z", "integral_z"),
+    "longitudinal": ("u", "q", "theta_b", "x", "integral_x"),
+    "lateral": ("v", "p", "r", "phi_b", "psi_b", "y", "integral_y"),
+}
 
 
 def target_poles(plant: Plant, spec: ControllerSpec) -> tuple[np.ndarray, np.ndarray]:
-    """(s-plane targets, targets in the design's plane) from the spec."""
+    """(s-plane targets [1/s], targets in the design's plane) from the spec."""
+    s, z, _axes = _targets(plant, spec)
+    return s, z
+
+
+def _targets(plant: Plant, spec: ControllerSpec):
     n = plant.flap_frequency
     integral = spec.integral_action
     size = 12 + (3 if integral else 0)
@@ -54,20 +84,71 @@ def target_poles(plant: Plant, spec: ControllerSpec) -> tuple[np.ndarray, np.nda
         if len(s) != size:
             raise ArgumentError(f"pole placement needs {size} poles ({'with' if integral else 'without'} integral "
                                 f"action) but the spec gives {len(s)} (counting conjugates)")
+        axes = None
     else:
+        ol = _open_loop_modes(plant)
         s = []
-        for axis, (k0, k1) in AXES.items():
+        axes = {}
+        # (axis, open-loop oscillation, stable subsidences kept, position-like poles)
+        layout = {"heave": (None, [], 0), "longitudinal": (2, [1], 1), "lateral": (5, [4, 6], 2)}
+        for axis, (osc, keep, positions) in layout.items():
             a = spec.axis(axis)
-            omega = a.natural_frequency if a.natural_frequency is not None else 4.0 / (a.damping_ratio * a.settling_wingbeats)
-            s += axis_poles(k1 if integral else k0, a.damping_ratio, omega * n, a.spread)
+            if a.natural_frequency is not None:
+                omega = a.natural_frequency * n
+            elif a.settling_wingbeats is not None:
+                omega = 4.0 / (a.damping_ratio * a.settling_wingbeats) * n
+            else:
+                omega = abs(ol[osc]) if osc is not None else 0.1 * n
+            poles = _pair(a.damping_ratio, omega)
+            poles += [complex(min(ol[k].real, -a.position_frequency * n * a.spread ** 3), 0.0) for k in keep]
+            count = positions + (1 if integral else 0)
+            poles += [complex(-a.position_frequency * n * a.spread**j, 0.0) for j in range(count)]
+            axes[axis] = np.array(poles)
+            s += poles
         s = np.array(s)
     if np.any(s.real >= 0):
         bad = [f"{z / n:.4g}" for z in s if z.real >= 0]
         raise ArgumentError(f"requested poles must be stable (Re < 0); got {', '.join(bad)} per wingbeat")
-    if spec.discrete:
-        dt = spec.sample_wingbeats * plant.dt
-        return s, np.exp(s * dt)
-    return s, s
+    to_plane = (lambda x: np.exp(x * spec.sample_wingbeats * plant.dt)) if spec.discrete else (lambda x: x)
+    return s, to_plane(s), None if axes is None else {k: to_plane(v) for k, v in axes.items()}
+
+
+def _axis_blocks(A: np.ndarray, B: np.ndarray, names: list[str], inputs: tuple[str, ...]):
+    """Index sets (states, inputs) of the axes if A and B are block-diagonal over them, else None."""
+    blocks = {}
+    colmax = np.abs(B).max(axis=0)
+    for axis, states in AXIS_STATES.items():
+        idx = [names.index(x) for x in states if x in names]
+        cols = [j for j in range(B.shape[1]) if np.any(np.abs(B[idx, j]) > 1e-9 * colmax[j])]
+        blocks[axis] = (idx, cols)
+    all_idx = sorted(i for idx, _ in blocks.values() for i in idx)
+    if all_idx != list(range(A.shape[0])):
+        return None
+    used = sorted(j for _, cols in blocks.values() for j in cols)
+    if used != sorted(set(used)) or len(used) != B.shape[1]:
+        return None  # an input acts on two axes (or on none)
+    scale = np.abs(A).max()
+    for a1, (i1, c1) in blocks.items():
+        for a2, (i2, c2) in blocks.items():
+            if a1 != a2 and (np.abs(A[np.ix_(i1, i2)]).max(initial=0) > 1e-9 * scale
+                             or np.abs(B[np.ix_(i1, c2)]).max(initial=0) > 1e-9 * colmax[c2].max(initial=0)):
+                return None
+    return blocks
+
+
+def _place(A: np.ndarray, B: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Single input: the unique gain (scipy's ``place_poles``).  Several inputs: python-control's
+    ``place_varga`` (Varga's Schur method, SLICOT SB01BD), whose choice among the many
+    gains that place the same poles proved far more robust here (disk margins ~0.8 against
+    0.2–0.5 for the Tits–Yang choice on the lateral axis of the bundled vehicles)."""
+    if B.shape[1] > 1:
+        return np.asarray(control.place_varga(A, B, targets))
+    with warnings.catch_warnings():
+        # the YT algorithm warns when its *robustness* iteration (conditioning of the
+        # closed-loop eigenvectors) stops early; the poles are placed all the same,
+        # and the placement error is checked by the caller
+        warnings.filterwarnings("ignore", message="Convergence was not reached")
+        return np.asarray(scipy.signal.place_poles(A, B, targets, method="YT", rtol=1e-6, maxiter=200).gain_matrix)
 
 
 def _check_multiplicity(poles: np.ndarray, rank: int) -> None:
@@ -85,7 +166,7 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
         raise NotStabilizableError(f"{plant.vehicle.name}: pole placement needs a controllable plant; "
                                    f"the inputs {', '.join(plant.inputs)} leave uncontrollable: {names}")
     A, B, dt = design_matrices(plant, spec)
-    s_targets, targets = target_poles(plant, spec)
+    s_targets, targets, axes = _targets(plant, spec)
     rank = int(np.linalg.matrix_rank(B))
     _check_multiplicity(targets, rank)
     scale = plant.state_scales()
@@ -93,12 +174,21 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
         scale = np.concatenate([scale, scale[9:12] / plant.flap_frequency])
     T = np.diag(1.0 / scale)
     Ti = np.diag(scale)
+    As, Bs = T @ A @ Ti, T @ B
+    names = design_state_names(spec.integral_action)
+    blocks = _axis_blocks(As, Bs, names, plant.inputs) if axes is not None else None
     try:
-        with warnings.catch_warnings():
-            # scipy's YT algorithm warns when its *robustness* iteration stops early; the
-            # poles are placed all the same, and the placement error is checked below
-            warnings.filterwarnings("ignore", message="Convergence was not reached")
-            Ks = np.asarray(control.place(T @ A @ Ti, T @ B, targets))
+        if blocks is not None:
+            # the axes are decoupled: place each on its own, so that K is block-diagonal and
+            # no axis's input answers another axis's states
+            Ks = np.zeros((B.shape[1], A.shape[0]))
+            for axis, (idx, cols) in blocks.items():
+                _check_multiplicity(axes[axis], len(cols))
+                Ks[np.ix_(cols, idx)] = _place(As[np.ix_(idx, idx)], Bs[np.ix_(idx, cols)], axes[axis])
+        else:
+            Ks = _place(As, Bs, targets)
+    except ArgumentError:
+        raise
     except Exception as exc:
         raise ArgumentError(f"pole placement failed: {exc}") from None
     K = Ks @ T

@@ -30,13 +30,18 @@ DEG = math.pi / 180
 _positive_number = lambda default, doc="": Number(required=False, default=default, check=positive, doc=doc)  # noqa: E731
 
 _AXIS = {
-    "damping_ratio": Number(required=False, default=0.7, check=in_range(0.0, 1.0, lo_open=True)),
+    "damping_ratio": Number(required=False, default=0.7, check=in_range(0.0, 1.0, lo_open=True),
+                            doc="ζ of the axis's oscillatory pole pair"),
     "natural_frequency": Number(required=False, default=None, check=positive,
-                                doc="ω_n in rad per wingbeat (ω_n / n)"),
+                                doc="ω_n of that pair in rad per wingbeat (ω_n / n); default: the open-loop "
+                                    "oscillation's |λ| (modes 2, 5) or 0.1 (heave)"),
     "settling_wingbeats": Number(required=False, default=None, check=positive,
                                  doc="2% settling time in wingbeats; sets ω_n = 4 / (ζ T_s)"),
+    "position_frequency": Number(required=False, default=0.05, check=positive,
+                                 doc="rad per wingbeat: the real poles of position (and heading, and "
+                                     "integral) of the axis"),
     "spread": Number(required=False, default=1.3, check=in_range(1.0, 10.0, lo_open=True),
-                     doc="ratio between the natural frequencies of successive pole pairs of the axis"),
+                     doc="ratio between successive position/integral poles of the axis, keeping them distinct"),
 }
 
 SCHEMA: dict[str, Any] = {
@@ -83,6 +88,21 @@ SCHEMA: dict[str, Any] = {
                                         doc="cycle-average nodes of the prediction model"),
         "n_strips": Number(required=False, default=4, integer=True, check=in_range(4, 64)),
         "attitude_bound": Quantity("angle", required=False, default=30 * DEG, check=positive),
+        # added for the NMPC (mavctl/controllers/nmpc.py)
+        "wrench_model": String(required=False, default="quadratic", choices=("quadratic", "averaged"),
+                               doc="prediction wrench: second-order Taylor expansion of the plant's cycle "
+                                   "average about hover, or the cycle average on n_strips x points_per_halfstroke"),
+        "integrator": String(required=False, default="exponential-euler",
+                             choices=("exponential-euler", "exponential-rk2", "rk4"),
+                             doc="discretisation of one sample of the prediction model"),
+        "substeps": Number(required=False, default=1, integer=True, check=in_range(1, 50),
+                           doc="integrator steps per sample"),
+        "qpsol": String(required=False, default="qrqp", choices=("qrqp", "hpipm", "osqp"),
+                        doc="QP solver of sqpmethod"),
+        "hessian": String(required=False, default="gauss-newton", choices=("gauss-newton", "exact")),
+        "soft_penalty": _positive_number(1e4, "weight of the squared attitude-bound violation (fraction of the bound)"),
+        "tolerance": _positive_number(1e-8, "NLP tolerance (primal and dual) when iterating to convergence"),
+        "jit": Bool(required=False, default=False, doc="compile the NLP functions with the C compiler"),
     }, required=False),
 }
 
@@ -90,8 +110,9 @@ SCHEMA: dict[str, Any] = {
 @dataclass(frozen=True)
 class AxisSpec:
     damping_ratio: float
-    natural_frequency: float | None  # rad per wingbeat
+    natural_frequency: float | None  # rad per wingbeat; None: from the open loop
     settling_wingbeats: float | None
+    position_frequency: float        # rad per wingbeat
     spread: float
 
 
@@ -118,7 +139,8 @@ class ControllerSpec:
 
     def axis(self, name: str) -> AxisSpec:
         a = self.poles[name]
-        return AxisSpec(a["damping_ratio"], a["natural_frequency"], a["settling_wingbeats"], a["spread"])
+        return AxisSpec(a["damping_ratio"], a["natural_frequency"], a["settling_wingbeats"],
+                        a["position_frequency"], a["spread"])
 
 
 def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
@@ -136,8 +158,6 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
         a = poles[axis]
         if a["natural_frequency"] is not None and a["settling_wingbeats"] is not None:
             raise SpecFileError(f"{path}: poles.{axis}: give natural_frequency or settling_wingbeats, not both")
-        if a["natural_frequency"] is None and a["settling_wingbeats"] is None:
-            a["natural_frequency"] = {"heave": 0.15, "longitudinal": 0.25, "lateral": 0.3}[axis]
     poles["values"] = None
     if poles["placement"] == "direct":
         if values is None:
