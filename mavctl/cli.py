@@ -197,6 +197,131 @@ def _cmd_plant(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- design ---------------------------------------------------------------------------
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from .controllers import design_for
+
+    controller = design_for(args.plant, args.spec)
+    data = controller.to_dict()
+    if args.json:
+        print_json(data)
+        return 0
+    plant = controller.plant
+    n = plant.flap_frequency
+    plane = data["eigenvalue_plane"]
+    lines = [f"{plant.vehicle.name}: {data['type']} controller '{data['controller']}' "
+             f"({'discrete, dt = ' + format(controller.dt, '.6g') + ' s' if controller.dt else 'continuous'}; "
+             f"design model: {plant.method}; integral action: {'yes' if controller.integral else 'no'})",
+             f"  stable: {'yes' if controller.stable else 'NO'}", "",
+             "Gain K (u = -K x; SI)"]
+    lines += _matrix_lines(controller.K, controller.inputs, controller.states, width=11)
+    lines += ["", f"Closed-loop eigenvalues ({plane}-plane; and as s/n per wingbeat)"]
+    ev = np.asarray(controller.closed_loop_eigenvalues, dtype=complex)
+    for z in sorted(ev, key=lambda z: (-abs(z) if plane == "z" else z.real, z.imag)):
+        s_over_n = (np.log(z) / controller.dt / n) if plane == "z" else z / n
+        lines.append(f"  {z.real:12.6g} {z.imag:+12.6g}j    s/n = {s_over_n.real:9.4f} {s_over_n.imag:+9.4f}j")
+    for key in ("riccati_residual", "placement_error"):
+        if key in data:
+            lines.append(f"  {key.replace('_', ' ')}: {data[key]:.2e}")
+    print("\n".join(lines))
+    return 0
+
+
+# -- verify ---------------------------------------------------------------------------
+
+def _parse_fidelities(text: str) -> tuple[str, ...]:
+    from .closed_loop import FIDELITIES
+    from .errors import ArgumentError
+
+    if text == "all":
+        return FIDELITIES
+    out = tuple(t.strip() for t in text.split(",") if t.strip())
+    for f in out:
+        if f not in FIDELITIES:
+            raise ArgumentError(f"--fidelity: {f!r} is not known (allowed: {', '.join(FIDELITIES)}, all)")
+    if not out:
+        raise ArgumentError("--fidelity: give at least one fidelity")
+    return out
+
+
+def format_verification(result) -> str:
+    lines = [f"{result.plant}: closed-loop verification of '{result.controller}'", ""]
+    fids = sorted({r.fidelity for r in result.runs}, key=["linear", "averaged", "resolved"].index)
+    names = list(dict.fromkeys(r.scenario for r in result.runs))
+    table = {(r.scenario, r.fidelity): r for r in result.runs}
+    width = max(len(n) for n in names) + 2
+    lines.append(f"  {'scenario':{width}}" + "".join(f"{f:>22}" for f in fids))
+    for n in names:
+        row = f"  {n:{width}}"
+        for f in fids:
+            r = table.get((n, f))
+            if r is None:
+                row += f"{'-':>22}"
+                continue
+            m = r.metrics
+            settle = "-" if m.settling_beats is None else f"{m.settling_beats:.0f}b"
+            att = "inf" if not np.isfinite(m.peak_attitude) else f"{np.degrees(m.peak_attitude):.1f}°"
+            row += f"{('pass' if r.passed else 'FAIL') + ' ' + att + ' ' + settle:>22}"
+        lines.append(row)
+    lines.append("  (each cell: verdict, peak attitude, settling time in wingbeats)")
+    failed = [r for r in result.runs if not r.passed]
+    if failed:
+        lines += ["", "Failures"]
+        lines += [f"  {r.scenario} [{r.fidelity}]: {'; '.join(r.failures)}" for r in failed]
+    if result.fidelity_comparison:
+        lines += ["", "Averaged vs wingbeat-resolved response (max scaled difference ÷ max scaled response)"]
+        for c in result.fidelity_comparison:
+            lines.append(f"  {c['scenario']:{width}} {c['difference']:7.1%}  verdicts "
+                         f"{'agree' if c['agree'] else 'DISAGREE'}")
+    if result.margins is not None:
+        m = result.margins
+        lines += ["", "Margins at the plant input",
+                  f"  disk margin {m.disk_margin:.3f}: gain ×{m.disk_gain_margin:.2f}, phase ±{m.disk_phase_margin:.1f}°"]
+        for name, lm in m.loops.items():
+            lines.append(f"  {name:30} gain ×[{lm['gain_reduction_margin']:.3g}, {lm['gain_margin']:.3g}], "
+                         f"phase ±{lm['phase_margin_deg']:.1f}°")
+    if result.monte_carlo is not None:
+        mc = result.monte_carlo
+        lines += ["", f"Monte Carlo (±{mc.spread:.0%} on mass, inertia, stability and control derivatives; "
+                      f"{mc.samples} samples, seed {mc.seed})",
+                  f"  fraction stable: {mc.fraction_stable:.1%}; worst {mc.measure}: {mc.worst:.4f}"]
+    lines += ["", f"verdict: {'PASS' if result.passed else 'FAIL'} "
+                  f"({sum(r.passed for r in result.runs)}/{len(result.runs)} runs passed)"]
+    return "\n".join(lines)
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from .closed_loop import SimulationOptions
+    from .controllers import design_for
+    from .errors import ArgumentError
+    from .scenarios import load_scenarios
+    from .verify import verify
+
+    fidelities = _parse_fidelities(args.fidelity)
+    scenarios = load_scenarios(args.scenarios)
+    if args.scenario:
+        known = {s.name: s for s in scenarios}
+        missing = [n for n in args.scenario if n not in known]
+        if missing:
+            raise ArgumentError(f"--scenario: {missing[0]!r} is not in the scenario file (has: {', '.join(known)})")
+        scenarios = [known[n] for n in args.scenario]
+    if args.sensor_noise < 0:
+        raise ArgumentError(f"--sensor-noise must be >= 0, got {args.sensor_noise}")
+    if args.monte_carlo < 0:
+        raise ArgumentError(f"--monte-carlo must be >= 0, got {args.monte_carlo}")
+    options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
+    controller = design_for(args.plant, args.spec)
+    result = verify(controller, scenarios, fidelities, options, margins=not args.no_margins,
+                    monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
+                    scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty())
+    if args.json:
+        print_json(result.to_dict())
+    else:
+        print(format_verification(result))
+    return 0 if result.passed else 1
+
+
 # -- parser ---------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
@@ -250,6 +375,44 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --discrete: one wingbeat of input delay (augments the state)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_plant)
+
+    p = sub.add_parser("design", help="synthesise a controller from a spec",
+                       description="Synthesise the controller a spec describes (LQR, pole placement, linear MPC, "
+                                   "nonlinear MPC) on the vehicle's hover plant and report its gain and "
+                                   "closed-loop eigenvalues.")
+    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    p.add_argument("spec", metavar="CONTROLLER_SPEC",
+                   help="bundled controller spec name (lqr, pole_placement, mpc, nmpc) or path to a spec TOML file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_design)
+
+    p = sub.add_parser("verify", help="closed-loop step and gust tests, margins, Monte Carlo",
+                       description="Design the controller and verify it in closed loop: every scenario at every "
+                                   "fidelity (linear plant, averaged nonlinear model, wingbeat-resolved nonlinear "
+                                   "model) with metrics and a pass/fail verdict, loop margins at the plant input "
+                                   "and optionally a Monte Carlo campaign. Exit status 0 when every run passes, "
+                                   "1 when any fails, 2 for bad input.")
+    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    p.add_argument("spec", metavar="CONTROLLER_SPEC", help="bundled controller spec name or path to a spec TOML file")
+    p.add_argument("--fidelity", default="all", metavar="LIST",
+                   help="comma-separated fidelities: linear, averaged, resolved, or all (default)")
+    p.add_argument("--scenarios", default=None, metavar="FILE",
+                   help="scenario TOML file (default: the scenarios shipped with mavctl)")
+    p.add_argument("--scenario", action="append", default=None, metavar="NAME",
+                   help="run only this scenario of the file (repeatable)")
+    p.add_argument("--input-delay", action="store_true", help="apply each command one wingbeat late")
+    p.add_argument("--sensor-noise", type=float, default=0.0, metavar="F",
+                   help="state measurement noise, std as a fraction of each state's scale (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise (default 0)")
+    p.add_argument("--no-margins", action="store_true", help="skip the loop margins")
+    p.add_argument("--monte-carlo", type=int, default=0, metavar="N",
+                   help="Monte Carlo samples over parameter uncertainty (default 0: none)")
+    p.add_argument("--spread", type=float, default=0.2, help="Monte Carlo relative spread (default 0.2 = ±20%%)")
+    p.add_argument("--workers", type=int, default=None, help="Monte Carlo worker processes (default: all cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the Monte Carlo on a Dask cluster at this scheduler address (needs mavctl[dask])")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_verify)
     return parser
 
 

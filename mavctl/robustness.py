@@ -1,0 +1,291 @@
+"""Robustness of a closed loop: loop margins at the plant input and Monte Carlo.
+
+Margins are those of the linear law u = −K x (for MPC and NMPC: the gain of their
+unconstrained law, which they follow while no constraint is active), with the loop
+broken at the plant input:
+
+- disk margins of the MIMO loop L = K (sI − A)⁻¹ B (z-domain for discrete designs),
+  with python-control's ``disk_margins`` (balanced skew);
+- gain and phase margins loop by loop: input j's loop broken with the others closed,
+  L_j = K_j (sI − A + B_{−j} K_{−j})⁻¹ b_j, with ``stability_margins``.
+
+Monte Carlo: mass, the inertia entries and every nonzero stability and control
+derivative are scaled independently by factors uniform in [1 − s, 1 + s] (s = 0.2 by
+default); each sample's linear plant is closed with the nominal gain, and the fraction
+stable and the worst case (largest spectral radius, discrete; largest real part,
+continuous) are reported.  Samples are drawn up front from the seed, so the result does
+not depend on how they are spread over workers: a local process pool by default, or a
+Dask cluster (``dask.distributed``) given its scheduler address.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import control
+import numpy as np
+import scipy.linalg
+
+from .controllers.base import Controller, design_matrices
+from .errors import ArgumentError
+from .linear import hover_matrix
+from .plant import Plant
+from .signals import STATES
+
+
+@dataclass(frozen=True)
+class Margins:
+    """disk_margin [-], disk_gain_margin (factor), disk_phase_margin [deg] and the frequency
+    of the smallest disk margin [rad/s]; per input: gain_margin (largest factor kept stable,
+    inf if none), gain_reduction_margin (smallest factor kept stable), phase_margin_deg."""
+
+    disk_margin: float
+    disk_gain_margin: float
+    disk_phase_margin: float
+    loops: dict[str, dict[str, float]]
+    disk_margin_frequency: float = math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"disk_margin": self.disk_margin, "disk_gain_margin": self.disk_gain_margin,
+                "disk_phase_margin_deg": self.disk_phase_margin, "disk_margin_frequency": self.disk_margin_frequency,
+                "loops": self.loops}
+
+    @property
+    def worst_gain_margin(self) -> float:
+        return min(v["gain_margin"] for v in self.loops.values())
+
+    @property
+    def worst_phase_margin(self) -> float:
+        return min(v["phase_margin_deg"] for v in self.loops.values())
+
+
+def _loop_matrices(controller: Controller, plant: Plant | None = None):
+    plant = controller.plant if plant is None else plant
+    A, B, dt = design_matrices(plant, controller.spec, integral=controller.integral)
+    if controller.dt is None:
+        dt = None
+    return A, B, np.asarray(controller.K), dt
+
+
+def _disk_margins(L, omega_lo: float, omega_hi: float, points: int = 40, refine: int = 2):
+    """python-control's MIMO disk margin (balanced skew), minimised over frequency by a
+    coarse log grid refined twice around its minimum (μ is costly per frequency)."""
+    grid = np.logspace(math.log10(omega_lo), math.log10(omega_hi), points)
+    best = (math.inf, math.nan, math.nan, math.nan)
+    for _ in range(refine + 1):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            dm, dgm, dpm = control.disk_margins(L, grid, skew=0.0, returnall=True)
+        dm = np.asarray(dm)
+        k = int(np.nanargmin(dm))
+        if dm[k] < best[0]:
+            best = (float(dm[k]), float(np.asarray(dgm)[k]), float(np.asarray(dpm)[k]), float(grid[k]))
+        lo = grid[max(k - 1, 0)]
+        hi = grid[min(k + 1, len(grid) - 1)]
+        grid = np.logspace(math.log10(lo), math.log10(hi), 12)
+    return best
+
+
+def _stable_with(A: np.ndarray, B: np.ndarray, K: np.ndarray, j: int, factor: complex, discrete: bool) -> bool:
+    D = np.ones(B.shape[1], dtype=complex)
+    D[j] = factor
+    ev = np.linalg.eigvals(A - (B * D) @ K)
+    return bool(np.all(np.abs(ev) < 1.0)) if discrete else bool(np.all(ev.real < 0.0))
+
+
+def _bisect(ok, lo: float, hi: float, iterations: int = 50) -> float:
+    """Largest t in [lo, hi] with ok(t), given ok(lo) and not ok(hi)."""
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def loop_margins(controller: Controller, plant: Plant | None = None) -> Margins:
+    """Disk margins and loop-at-a-time gain/phase margins at the plant input.
+
+    Loop at a time, exactly: the gain margins are the smallest and largest real factors on
+    one input (the others nominal) that keep the closed loop stable, and the phase margin
+    the smallest phase e^{±jφ} on that input that destabilises it — found by bisection on
+    the closed-loop eigenvalues, which needs no frequency grid and stays meaningful when
+    the loop opened at one input is itself unstable (as it is here: hover is unstable).
+    """
+    A, B, K, dt = _loop_matrices(controller, plant)
+    discrete = dt is not None
+    n_in = B.shape[1]
+    fn = controller.plant.flap_frequency
+    top = math.pi / dt * 0.999 if dt else 50 * 2 * math.pi * fn
+    L = control.ss(A, B, K, np.zeros((n_in, n_in)), dt) if dt else control.ss(A, B, K, np.zeros((n_in, n_in)))
+    dm, dgm, dpm, w_dm = _disk_margins(L, 1e-4 * fn, top)
+    loops = {}
+    for j, name in enumerate(controller.inputs):
+        ok = lambda f: _stable_with(A, B, K, j, f, discrete)  # noqa: E731
+        upper = math.inf if ok(1e6) else _bisect(lambda t: ok(t), 1.0, 1e6)
+        lower = 0.0 if ok(1e-9) else 1.0 / _bisect(lambda t: ok(1.0 / t), 1.0, 1e9)
+        phase = math.inf
+        for sign in (1.0, -1.0):
+            rot = lambda phi: ok(np.exp(1j * sign * math.radians(phi)))  # noqa: E731
+            if not rot(180.0):
+                phase = min(phase, _bisect(rot, 0.0, 180.0))
+        loops[name] = {"gain_margin": upper, "gain_reduction_margin": lower,
+                       "phase_margin_deg": phase}
+    return Margins(disk_margin=dm, disk_gain_margin=dgm, disk_phase_margin=dpm, loops=loops,
+                   disk_margin_frequency=w_dm)
+
+
+# -- Monte Carlo ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    """samples, fraction_stable, worst (spectral radius or real part), worst_factors (the
+    sample's parameter factors), spread, seed."""
+
+    samples: int
+    fraction_stable: float
+    worst: float
+    worst_factors: dict[str, Any]
+    spread: float
+    seed: int
+    measure: str
+    values: np.ndarray
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"samples": self.samples, "fraction_stable": self.fraction_stable, "worst": self.worst,
+                "measure": self.measure, "spread": self.spread, "seed": self.seed,
+                "worst_factors": self.worst_factors}
+
+
+def _nominal(controller: Controller, plant: Plant) -> dict[str, Any]:
+    v = plant.vehicle
+    _f, J, _P = plant.model.averaged_jacobians(np.zeros(6), plant.trim_params)
+    J = np.array(J)
+    if plant.method == "analytical":
+        from .closed_form import flapping_damping
+        J = flapping_damping(v, plant.trim.kinematics).jacobian()
+    return {"J": J, "P": plant.control_derivatives, "mass": v.mass, "inertia": [v.Ixx, v.Iyy, v.Izz, v.Ixz],
+            "vehicle": v, "K": np.asarray(controller.K), "integral": controller.integral,
+            "dt": controller.dt, "beat": plant.dt, "every": controller.spec.sample_wingbeats}
+
+
+def _closed_loop_measure(nom: dict[str, Any], factors: dict[str, np.ndarray]) -> float:
+    from dataclasses import replace
+
+    v = replace(nom["vehicle"], mass=nom["mass"] * factors["mass"],
+                Ixx=nom["inertia"][0] * factors["inertia"][0], Iyy=nom["inertia"][1] * factors["inertia"][1],
+                Izz=nom["inertia"][2] * factors["inertia"][2], Ixz=nom["inertia"][3] * factors["inertia"][3])
+    if np.linalg.eigvalsh(v.inertia_matrix).min() <= 0:
+        return math.inf
+    J = nom["J"] * factors["J"]
+    P = nom["P"] * factors["P"]
+    A = hover_matrix(v, J)
+    B = np.zeros((len(STATES), P.shape[1]))
+    B[0:3] = P[0:3] / v.mass
+    B[3:6] = np.linalg.solve(v.inertia_matrix, P[3:6])
+    n, m = B.shape
+    dt = nom["dt"]
+    if dt is None:
+        Acl, Bcl = A, B
+    else:
+        M = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
+        Acl, Bcl = M[:n, :n], M[:n, n:]
+    if nom["integral"]:
+        k = 3
+        C = np.zeros((k, n))
+        for i, s in enumerate(("x", "y", "z")):
+            C[i, STATES.index(s)] = 1.0
+        if dt is None:
+            Acl = np.block([[Acl, np.zeros((n, k))], [C, np.zeros((k, k))]])
+        else:
+            Acl = np.block([[Acl, np.zeros((n, k))], [dt * C, np.eye(k)]])
+        Bcl = np.vstack([Bcl, np.zeros((k, m))])
+    ev = np.linalg.eigvals(Acl - Bcl @ nom["K"])
+    return float(np.max(np.abs(ev))) if dt is not None else float(np.max(ev.real))
+
+
+def _batch(args):
+    nom, batch = args
+    return [_closed_loop_measure(nom, f) for f in batch]
+
+
+def draw_factors(nom: dict[str, Any], samples: int, spread: float, seed: int) -> list[dict[str, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    mask_J = nom["J"] != 0
+    mask_P = np.abs(nom["P"]) > 1e-12 * np.abs(nom["P"]).max()
+    for _ in range(samples):
+        u = lambda shape: rng.uniform(1 - spread, 1 + spread, shape)  # noqa: E731
+        out.append({"mass": float(u(())), "inertia": u(4), "J": np.where(mask_J, u(nom["J"].shape), 1.0),
+                    "P": np.where(mask_P, u(nom["P"].shape), 1.0)})
+    return out
+
+
+def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int = 500, spread: float = 0.2,
+                seed: int = 0, workers: int | None = None, scheduler: str | None = None,
+                progress: bool = False, batch_size: int = 50) -> MonteCarloResult:
+    """Fraction of ±``spread`` parameter perturbations that the nominal gain keeps stable.
+
+    Parameters
+    ----------
+    controller : Controller
+    plant : Plant, optional — the plant whose parameters are perturbed (default the design plant)
+    samples, spread, seed : campaign size, relative half-width, random seed
+    workers : processes of the local pool (None: os.cpu_count(); 0 or 1: run in this process)
+    scheduler : address of a Dask scheduler (e.g. "tcp://10.0.0.5:8786"): run the campaign there
+    progress : show a tqdm progress bar
+    """
+    if samples < 1:
+        raise ArgumentError(f"samples must be >= 1, got {samples}")
+    if not 0 <= spread < 1:
+        raise ArgumentError(f"spread must be in [0, 1), got {spread}")
+    plant = controller.plant if plant is None else plant
+    nom = _nominal(controller, plant)
+    factors = draw_factors(nom, samples, spread, seed)
+    batches = [factors[i:i + batch_size] for i in range(0, samples, batch_size)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=samples, desc=f"Monte Carlo {plant.vehicle.name}/{controller.name}", unit="sample")
+    values: list[float] = []
+    if scheduler is not None:
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError:
+            raise ArgumentError("a Dask scheduler was given but dask.distributed is not installed "
+                                "(pip install 'mavctl[dask]')") from None
+        client = Client(scheduler)
+        futures = {client.submit(_batch, (nom, b)): i for i, b in enumerate(batches)}
+        results: dict[int, list[float]] = {}
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            if bar:
+                bar.update(len(results[futures[fut]]))
+        values = [x for i in range(len(batches)) for x in results[i]]
+    elif workers in (0, 1) or len(batches) == 1:
+        for b in batches:
+            values += _batch((nom, b))
+            if bar:
+                bar.update(len(b))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for res in pool.map(_batch, [(nom, b) for b in batches]):
+                values += res
+                if bar:
+                    bar.update(len(res))
+    if bar:
+        bar.close()
+    vals = np.array(values)
+    discrete = nom["dt"] is not None
+    stable = vals < 1.0 if discrete else vals < 0.0
+    worst = int(np.argmax(vals))
+    wf = factors[worst]
+    return MonteCarloResult(samples=samples, fraction_stable=float(np.mean(stable)), worst=float(vals[worst]),
+                            worst_factors={"mass": wf["mass"], "inertia": wf["inertia"].tolist(),
+                                           "stability_derivatives": wf["J"][nom["J"] != 0].tolist(),
+                                           "control_derivatives_max_deviation":
+                                               float(np.max(np.abs(wf["P"] - 1.0)))},
+                            spread=spread, seed=seed, measure="spectral radius" if discrete else "max real part",
+                            values=vals)

@@ -1,0 +1,131 @@
+"""Closed-loop verification: scenarios × fidelities, metrics and verdicts, margins, Monte Carlo.
+
+:func:`verify` is what ``mavctl verify`` runs: every scenario at every requested
+fidelity, each run's metrics and pass/fail verdict, the difference between the averaged
+and the wingbeat-resolved responses wherever both were run, the loop margins at the
+plant input and (optionally) a Monte Carlo campaign over parameter uncertainty.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from .closed_loop import FIDELITIES, Run, SimulationOptions, simulate
+from .controllers import Controller, design_for
+from .errors import ArgumentError
+from .metrics import Metrics, compute_metrics, fidelity_difference, verdict
+from .plant import Plant, build_plant
+from .robustness import Margins, MonteCarloResult, loop_margins, monte_carlo
+from .scenarios import Scaled, Scenario, load_scenarios
+
+
+@dataclass(frozen=True)
+class RunResult:
+    scenario: str
+    fidelity: str
+    passed: bool
+    failures: tuple[str, ...]
+    metrics: Metrics
+    run: Run = field(repr=False, compare=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "fidelity": self.fidelity, "passed": self.passed,
+                "failures": list(self.failures), "metrics": self.metrics.to_dict()}
+
+
+@dataclass(frozen=True)
+class Verification:
+    plant: str
+    controller: str
+    runs: list[RunResult]
+    fidelity_comparison: list[dict[str, Any]]
+    margins: Margins | None
+    monte_carlo: MonteCarloResult | None
+    options: SimulationOptions
+
+    @property
+    def passed(self) -> bool:
+        return all(r.passed for r in self.runs)
+
+    def table(self) -> dict[tuple[str, str], bool]:
+        return {(r.scenario, r.fidelity): r.passed for r in self.runs}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"plant": self.plant, "controller": self.controller, "passed": self.passed,
+                "runs": [r.to_dict() for r in self.runs], "fidelity_comparison": self.fidelity_comparison,
+                "margins": None if self.margins is None else self.margins.to_dict(),
+                "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
+                "options": {"input_delay": self.options.input_delay, "sensor_noise": self.options.sensor_noise,
+                            "seed": self.options.seed}}
+
+
+def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
+           fidelities: Sequence[str] = FIDELITIES, options: SimulationOptions = SimulationOptions(),
+           margins: bool = True, monte_carlo_samples: int = 0, spread: float = 0.2, workers: int | None = None,
+           scheduler: str | None = None, progress: bool = False, truth: Plant | None = None) -> Verification:
+    """Verify a controller in closed loop.
+
+    Parameters
+    ----------
+    controller : Controller — designed on its plant (the linear fidelity simulates that plant)
+    scenarios : list of Scenario — default :func:`mavctl.scenarios.load_scenarios` ()
+    fidelities : subset of ("linear", "averaged", "resolved")
+    options : SimulationOptions — input delay, sensor noise, seed
+    margins : compute loop margins at the plant input
+    monte_carlo_samples : 0 for none; else the campaign size (± ``spread`` on mass, inertia,
+        stability and control derivatives of the blade-element linear plant)
+    workers, scheduler : local processes, or a Dask scheduler address, for the Monte Carlo
+    truth : Plant, optional — the blade-element plant for the Monte Carlo (built if needed)
+    """
+    scenarios = load_scenarios() if scenarios is None else list(scenarios)
+    bad = [f for f in fidelities if f not in FIDELITIES]
+    if bad or not fidelities:
+        raise ArgumentError(f"fidelity {bad[0] if bad else '(none)'!r} is not known (allowed: {', '.join(FIDELITIES)})")
+    plant = controller.plant
+    runs: list[RunResult] = []
+    by_key: dict[tuple[str, str], Run] = {}
+    jobs = [(s, f) for s in scenarios for f in fidelities]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(jobs), desc=f"verify {plant.vehicle.name}/{controller.name}", unit="run")
+    for scenario, fidelity in jobs:
+        run = simulate(controller, scenario, fidelity, options=options)
+        m = compute_metrics(run, plant)
+        v = verdict(m, run)
+        runs.append(RunResult(scenario.name, fidelity, v.passed, v.failures, m, run))
+        by_key[(scenario.name, fidelity)] = run
+        if bar:
+            bar.update(1)
+    if bar:
+        bar.close()
+    comparison = []
+    baselines: dict[int, Run] = {}
+    for scenario in scenarios:
+        a, r = by_key.get((scenario.name, "averaged")), by_key.get((scenario.name, "resolved"))
+        if a is not None and r is not None:
+            if scenario.beats not in baselines:
+                hover = Scenario(name="hover", kind="initial", beats=scenario.beats, state="u", amplitude=Scaled(0.0))
+                baselines[scenario.beats] = simulate(controller, hover, "resolved", options=options)
+            base = baselines[scenario.beats]
+            verdicts = {f: next(x.passed for x in runs if x.scenario == scenario.name and x.fidelity == f)
+                        for f in ("averaged", "resolved")}
+            comparison.append({"scenario": scenario.name,
+                               "difference": fidelity_difference(a, r, plant, resolved_baseline=base),
+                               "difference_raw": fidelity_difference(a, r, plant),
+                               "verdicts": verdicts, "agree": verdicts["averaged"] == verdicts["resolved"]})
+    mar = loop_margins(controller) if margins else None
+    mc = None
+    if monte_carlo_samples:
+        if truth is None:
+            truth = build_plant(plant.vehicle, method="blade-element", model=plant.model, trim=plant.trim)
+        mc = monte_carlo(controller, truth, samples=monte_carlo_samples, spread=spread, workers=workers,
+                         scheduler=scheduler, progress=progress)
+    return Verification(plant=plant.vehicle.name, controller=controller.name, runs=runs,
+                        fidelity_comparison=comparison, margins=mar, monte_carlo=mc, options=options)
+
+
+def verify_spec(vehicle, spec, **kwargs) -> Verification:
+    """Design the spec's controller on the vehicle and verify it (see :func:`verify`)."""
+    return verify(design_for(vehicle, spec), **kwargs)
