@@ -322,6 +322,36 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0 if result.passed else 1
 
 
+# -- report ---------------------------------------------------------------------------
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    import time
+
+    from .errors import ArgumentError
+    from .report import write_report
+    from .vehicle import bundled_vehicles
+
+    if args.all and args.plant:
+        raise ArgumentError("give a PLANT or --all, not both")
+    if not args.all and not args.plant:
+        raise ArgumentError("give a PLANT (bundled name or vehicle file) or --all")
+    if args.all and args.output:
+        raise ArgumentError("-o/--output names one file; with --all the reports go to reports/<plant>.pdf")
+    if args.monte_carlo < 0:
+        raise ArgumentError(f"--monte-carlo must be >= 0, got {args.monte_carlo}")
+    fidelities = _parse_fidelities(args.fidelity)
+    plants = bundled_vehicles() if args.all else [args.plant]
+    progress = sys.stderr.isatty() and not args.quiet
+    for plant in plants:
+        start = time.perf_counter()
+        if progress:
+            sys.stderr.write(f"mavctl report: {plant} ...\n")
+        path = write_report(plant, specs=args.controller, path=args.output, fidelities=fidelities,
+                            monte_carlo_samples=args.monte_carlo, progress=progress)
+        print(f"{path}  ({time.perf_counter() - start:.1f} s)")
+    return 0
+
+
 # -- parser ---------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
@@ -413,6 +443,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the Monte Carlo on a Dask cluster at this scheduler address (needs mavctl[dask])")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_verify)
+
+    p = sub.add_parser("report", help="write a PDF design report",
+                       description="Write a multi-page PDF design report: vehicle data, stability derivatives "
+                                   "(closed forms, blade element, the paper's Table III), open-loop modes and pole "
+                                   "map (Table IV), mode shapes, trim, control derivatives, and for each controller "
+                                   "its gains, closed-loop poles, step and gust responses at the three fidelities, "
+                                   "margins, Monte Carlo summary and pass/fail table. Written atomically.")
+    p.add_argument("plant", metavar="PLANT", nargs="?", default=None,
+                   help="bundled vehicle name or path to a vehicle TOML file")
+    p.add_argument("--all", action="store_true", help="one report per bundled vehicle, to reports/<plant>.pdf")
+    p.add_argument("--controller", action="append", default=None, metavar="SPEC",
+                   help="controller spec to include (repeatable; default: every bundled spec)")
+    p.add_argument("-o", "--output", default=None, metavar="FILE", help="output PDF (default reports/<plant>.pdf)")
+    p.add_argument("--fidelity", default="all", metavar="LIST",
+                   help="comma-separated fidelities: linear, averaged, resolved, or all (default)")
+    p.add_argument("--monte-carlo", type=int, default=200, metavar="N",
+                   help="Monte Carlo samples per controller (default 200; 0: none)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_report)
     return parser
 
 
