@@ -359,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(prog="mavctl", description=(
         "Hover controller design for flapping-wing micro air vehicles: flapping damping "
-        "(Cheng & Deng 2011), linear hover dynamics and modes."))
+        "(Cheng & Deng 2011), blade-element model, trim, plants, controllers, closed-loop "
+        "verification and PDF reports."))
     parser.add_argument("--version", action="version", version=f"mavctl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True

@@ -1,0 +1,39 @@
+"""The README's synthesis script runs as it stands, and the README documents every CLI option."""
+
+import re
+import subprocess
+import sys
+
+from conftest import ROOT
+
+
+def _readme():
+    return (ROOT / "README.md").read_text()
+
+
+def test_readme_synthesis_script_runs(capsys):
+    section = _readme().split("## From a script", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
+    out = capsys.readouterr().out
+    assert out.count("peak roll") == 3
+
+
+def test_readme_starts_with_the_two_commands():
+    lines = _readme().splitlines()
+    block = lines[lines.index("```") + 1: lines.index("```", lines.index("```") + 1)]
+    assert block == ['pip install . && mavctl report --all', 'pip install ".[test]" && python -m pytest']
+    assert (ROOT / ".ci" / "run").read_text().strip().endswith('pip install ".[test]" && python -m pytest')
+
+
+def test_readme_describes_every_cli_option():
+    readme = _readme()
+    top = subprocess.run([sys.executable, "-m", "mavctl", "--help"], capture_output=True, text=True).stdout
+    commands = re.findall(r"^    (\w+)\s{2,}", top, re.M)
+    assert set(commands) >= {"analyze", "trim", "plant", "design", "verify", "report"}
+    for command in commands:
+        assert f"mavctl {command}" in readme, command
+        help_text = subprocess.run([sys.executable, "-m", "mavctl", command, "--help"],
+                                   capture_output=True, text=True).stdout
+        for option in set(re.findall(r"(--[a-z][a-z-]+)", help_text)) - {"--help"}:
+            assert option in readme, (command, option)
