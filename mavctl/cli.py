@@ -354,6 +354,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 # -- parser ---------------------------------------------------------------------------
 
+def _plant_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .analysis import METHODS
 
@@ -384,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "balances the weight with zero moment. The trim variable (stroke amplitude by "
                                    "default, or flap frequency) comes from the vehicle file's [trim] table; the "
                                    "stroke offset zeroes the pitch moment.")
-    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    _plant_argument(p)
     p.add_argument("--variable", choices=("stroke_amplitude", "flap_frequency"), default=None,
                    help="override the vehicle file's trim variable")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -394,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="The 12-state linear hover plant at trim with wing-kinematic inputs: A from "
                                    "the analytical (closed-form) or blade-element model, B from the exact "
                                    "derivatives of the averaged blade-element wrench, PBH controllability per mode.")
-    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    _plant_argument(p)
     p.add_argument("--method", choices=("analytical", "blade-element"), default="analytical",
                    help="source of A: analytical = the paper's closed forms at the trimmed kinematics (default); "
                         "blade-element = the exact Jacobian of the strip model")
@@ -411,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Synthesise the controller a spec describes (LQR, pole placement, linear MPC, "
                                    "nonlinear MPC) on the vehicle's hover plant and report its gain and "
                                    "closed-loop eigenvalues.")
-    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    _plant_argument(p)
     p.add_argument("spec", metavar="CONTROLLER_SPEC",
                    help="bundled controller spec name (lqr, pole_placement, mpc, nmpc) or path to a spec TOML file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -423,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "model) with metrics and a pass/fail verdict, loop margins at the plant input "
                                    "and optionally a Monte Carlo campaign. Exit status 0 when every run passes, "
                                    "1 when any fails, 2 for bad input.")
-    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    _plant_argument(p)
     p.add_argument("spec", metavar="CONTROLLER_SPEC", help="bundled controller spec name or path to a spec TOML file")
     p.add_argument("--fidelity", default="all", metavar="LIST",
                    help="comma-separated fidelities: linear, averaged, resolved, or all (default)")

@@ -77,6 +77,18 @@ def rigid_body_rhs(x, wrench, vehicle: Vehicle):
     return [udot, vdot, wdot, pdot, qdot, rdot, phidot, thetadot, psidot, *pos]
 
 
+def _symbols():
+    """Symbols of the state, the kinematic parameters and the wind."""
+    return ca.SX.sym("x", N_STATES), ca.SX.sym("params", len(be.PARAMETERS)), ca.SX.sym("wind", 3)
+
+
+def _symbolic_xdot(vehicle: Vehicle, x, wind, wrench_of_airspeed):
+    """ẋ of :func:`rigid_body_rhs` with the wrench a function of the airspeed (ν − Rᵀw, ω)."""
+    xs = [x[i] for i in range(N_STATES)]
+    nu = ca.vertcat(*airspeed(xs, [wind[i] for i in range(3)]))
+    return ca.vertcat(*rigid_body_rhs(xs, wrench_of_airspeed(nu), vehicle))
+
+
 def _rk4(f, x, h):
     k1 = f(x, 0.0)
     k2 = f(x + 0.5 * h * k1, 0.5)
@@ -105,12 +117,8 @@ class AveragedDynamics:
 
     @cached_property
     def rhs(self) -> ca.Function:
-        x = ca.SX.sym("x", N_STATES)
-        params = ca.SX.sym("params", len(be.PARAMETERS))
-        wind = ca.SX.sym("wind", 3)
-        nu = ca.vertcat(*airspeed([x[i] for i in range(N_STATES)], [wind[i] for i in range(3)]))
-        wrench = self.model.averaged(nu, params)
-        xdot = ca.vertcat(*rigid_body_rhs([x[i] for i in range(N_STATES)], wrench, self.vehicle))
+        x, params, wind = _symbols()
+        xdot = _symbolic_xdot(self.vehicle, x, wind, lambda nu: self.model.averaged(nu, params))
         return ca.Function("averaged_rhs", [x, params, wind], [xdot], ["x", "params", "wind"], ["xdot"])
 
     @cached_property
@@ -164,13 +172,9 @@ class ResolvedDynamics:
 
     @cached_property
     def rhs(self) -> ca.Function:
-        x = ca.SX.sym("x", N_STATES)
+        x, params, wind = _symbols()
         phase = ca.SX.sym("phase")
-        params = ca.SX.sym("params", len(be.PARAMETERS))
-        wind = ca.SX.sym("wind", 3)
-        nu = ca.vertcat(*airspeed([x[i] for i in range(N_STATES)], [wind[i] for i in range(3)]))
-        wrench = self.model.instantaneous(phase, nu, params)
-        xdot = ca.vertcat(*rigid_body_rhs([x[i] for i in range(N_STATES)], wrench, self.vehicle))
+        xdot = _symbolic_xdot(self.vehicle, x, wind, lambda nu: self.model.instantaneous(phase, nu, params))
         return ca.Function("resolved_rhs", [x, phase, params, wind], [xdot],
                            ["x", "phase", "params", "wind"], ["xdot"])
 

@@ -30,7 +30,7 @@ import control
 import numpy as np
 import scipy.linalg
 
-from .controllers.base import Controller, design_matrices
+from .controllers.base import Controller, augment_with_integrators, design_matrices
 from .errors import ArgumentError
 from .linear import hover_matrix
 from .plant import Plant
@@ -193,15 +193,7 @@ def _closed_loop_measure(nom: dict[str, Any], factors: dict[str, np.ndarray]) ->
         M = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
         Acl, Bcl = M[:n, :n], M[:n, n:]
     if nom["integral"]:
-        k = 3
-        C = np.zeros((k, n))
-        for i, s in enumerate(("x", "y", "z")):
-            C[i, STATES.index(s)] = 1.0
-        if dt is None:
-            Acl = np.block([[Acl, np.zeros((n, k))], [C, np.zeros((k, k))]])
-        else:
-            Acl = np.block([[Acl, np.zeros((n, k))], [dt * C, np.eye(k)]])
-        Bcl = np.vstack([Bcl, np.zeros((k, m))])
+        Acl, Bcl = augment_with_integrators(Acl, Bcl, dt)
     ev = np.linalg.eigvals(Acl - Bcl @ nom["K"])
     return float(np.max(np.abs(ev))) if dt is not None else float(np.max(ev.real))
 

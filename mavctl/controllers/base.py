@@ -57,17 +57,22 @@ def design_matrices(plant: Plant, spec: ControllerSpec, integral: bool | None = 
         dt = None
         A, B = plant.A, plant.B
     if integral:
-        n, m = B.shape
-        k = len(INTEGRATED)
-        C = np.zeros((k, n))
-        for i, s in enumerate(INTEGRATED):
-            C[i, STATES.index(s)] = 1.0
-        if dt is None:
-            A = np.block([[A, np.zeros((n, k))], [C, np.zeros((k, k))]])
-        else:
-            A = np.block([[A, np.zeros((n, k))], [dt * C, np.eye(k)]])
-        B = np.vstack([B, np.zeros((k, m))])
+        A, B = augment_with_integrators(A, B, dt)
     return A, B, dt
+
+
+def augment_with_integrators(A: np.ndarray, B: np.ndarray, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Append the x, y, z error integrators: ξ̇ = (x, y, z) (continuous), ξ⁺ = ξ + dt·(x, y, z) (discrete)."""
+    n, m = B.shape
+    k = len(INTEGRATED)
+    C = np.zeros((k, n))
+    for i, s in enumerate(INTEGRATED):
+        C[i, STATES.index(s)] = 1.0
+    if dt is None:
+        A = np.block([[A, np.zeros((n, k))], [C, np.zeros((k, k))]])
+    else:
+        A = np.block([[A, np.zeros((n, k))], [dt * C, np.eye(k)]])
+    return A, np.vstack([B, np.zeros((k, m))])
 
 
 def is_stable(eigenvalues: np.ndarray, discrete: bool, margin: float = 1e-9) -> bool:
