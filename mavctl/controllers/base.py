@@ -19,6 +19,8 @@ from .spec import ControllerSpec
 
 #: States whose error is integrated with integral action.
 INTEGRATED: tuple[str, ...] = ("x", "y", "z")
+_INTEGRATED_INDEX = np.array([STATES.index(s) for s in INTEGRATED])
+_IX, _IY, _IPSI = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
 
 
 def bryson_weights(plant: Plant, spec: ControllerSpec, integral: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -143,10 +145,9 @@ class Controller:
         if x.shape != (len(STATES),):
             raise ValueError(f"state must have {len(STATES)} entries ({' '.join(STATES)}), got shape {x.shape}")
         e = x - (np.zeros(len(STATES)) if reference is None else np.asarray(reference, dtype=float))
-        ix, iy, ipsi = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
-        e[ipsi] = (e[ipsi] + np.pi) % (2 * np.pi) - np.pi
-        c, s = np.cos(x[ipsi]), np.sin(x[ipsi])
-        e[ix], e[iy] = c * e[ix] + s * e[iy], -s * e[ix] + c * e[iy]
+        e[_IPSI] = (e[_IPSI] + np.pi) % (2 * np.pi) - np.pi
+        c, s = np.cos(x[_IPSI]), np.sin(x[_IPSI])
+        e[_IX], e[_IY] = c * e[_IX] + s * e[_IY], -s * e[_IX] + c * e[_IY]
         return np.concatenate([e, self._xi]) if self.integral else e
 
     def _advance_integrators(self, e: np.ndarray, u: np.ndarray | None = None) -> None:
@@ -158,8 +159,7 @@ class Controller:
             lim = self.plant.limits
             if np.any(u > lim.upper) or np.any(u < lim.lower):
                 return
-        pos = np.array([e[STATES.index(s)] for s in INTEGRATED])
-        self._xi = self._xi + self.sample_time * pos
+        self._xi = self._xi + self.sample_time * e[_INTEGRATED_INDEX]
 
     def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         """Input perturbations for state perturbation ``x`` (and reference state) [SI]."""
