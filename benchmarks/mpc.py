@@ -316,6 +316,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3,
                     help="measured closed loops per method; a sample's time is its minimum (default 3)")
     ap.add_argument("--no-cvxpy", action="store_true", help="skip the cvxpy baseline")
+    ap.add_argument("--no-nmpc", action="store_true", help="skip the nonlinear MPC")
+    ap.add_argument("--nmpc-beats", type=int, default=150, help="closed-loop wingbeats of the NMPC run (default 150)")
     args = ap.parse_args(argv)
 
     plant = build_plant(args.vehicle)
@@ -340,6 +342,23 @@ def main(argv: list[str] | None = None) -> int:
     verdict = "met" if med <= TARGET_MEDIAN else "NOT met"
     print(f"\ntarget: linear MPC median ≤ {TARGET_MEDIAN * 1e6:.0f} µs per sample — {verdict} "
           f"({med * 1e6:.1f} µs, {med / FRUIT_FLY_WINGBEAT:.1%} of a fruit-fly wingbeat)")
+    if not args.no_nmpc:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from nmpc_bench import bench_nmpc
+
+        nm = bench_nmpc(species=(plant.vehicle.name,), beats=args.nmpc_beats,
+                        plants={plant.vehicle.name: build_plant(plant.vehicle, method="analytical",
+                                                                model=plant.model, trim=plant.trim)})
+        print(f"\nnonlinear MPC (CasADi, {nm['settings'].get('solver')}/{nm['settings'].get('qpsol')}, "
+              f"horizon {nm['settings'].get('horizon')}, {nm['steps']} closed-loop samples from "
+              f"φ_b = θ_b = 0.1 rad on the averaged model):")
+        print(f"  median {nm['median_s'] * 1e3:.3f} ms ({nm['median_wingbeats']:.1%} of a fruit-fly wingbeat), "
+              f"p99 {nm['p99_s'] * 1e3:.3f} ms ({nm['p99_wingbeats']:.1%}), solver median "
+              f"{nm['solver_median_s'] * 1e3:.3f} ms, {nm['fallbacks']} fallbacks; "
+              f"{nm['median_s'] / med:.1f}x the linear MPC's median")
+        ok = nm["median_s"] < FRUIT_FLY_WINGBEAT
+        print(f"target: NMPC median below one fruit-fly wingbeat ({FRUIT_FLY_WINGBEAT * 1e3:.2f} ms), aiming for 1 ms "
+              f"— {'met' if ok else 'NOT met'}{' (and below 1 ms)' if nm['median_s'] <= 1e-3 else ''}")
     return 0
 
 
