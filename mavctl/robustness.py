@@ -83,7 +83,8 @@ def _disk_margins(L, omega_lo: float, omega_hi: float, points: int = 40, refine:
         dm = np.asarray(dm)
         k = int(np.nanargmin(dm))
         if dm[k] < best[0]:
-            best = (float(dm[k]), float(np.asarray(dgm)[k]), float(np.asarray(dpm)[k]), float(grid[k]))
+            # python-control returns the disk gain margin in dB: as a factor here
+            best = (float(dm[k]), float(10 ** (np.asarray(dgm)[k] / 20)), float(np.asarray(dpm)[k]), float(grid[k]))
         lo = grid[max(k - 1, 0)]
         hi = grid[min(k + 1, len(grid) - 1)]
         grid = np.logspace(math.log10(lo), math.log10(hi), 12)

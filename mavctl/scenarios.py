@@ -224,7 +224,8 @@ def _parse_scaled(v: Validator, raw: Any, name: str, kinds: tuple[str, ...]) -> 
             allowed[unit] = (factor, "SI")
         if kind in _RELATIVE:
             allowed[_RELATIVE[kind]] = (1.0, _RELATIVE[kind])
-    allowed["-"] = (1.0, "SI")
+    if "angle" in kinds or "angular_rate" in kinds:
+        allowed["-"] = (1.0, "SI")
     if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
         v.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} with unit one of {', '.join(allowed)}; "
                      f"got {raw!r}")
@@ -235,6 +236,18 @@ def _parse_scaled(v: Validator, raw: Any, name: str, kinds: tuple[str, ...]) -> 
         v.fail(name, f"unit {unit!r} is not allowed here (allowed: {', '.join(allowed)})")
     factor, rel = allowed[unit]
     return Scaled(float(value) * factor, rel)
+
+
+_EXTRA_KEYS = ("amplitude", "distance", "speed", "direction", "criteria")
+
+
+def _table_with_extras(v: Validator, raw: dict, where: str) -> dict:
+    """The scenario's plain keys; an unknown key's message lists every key a scenario may have."""
+    unknown = sorted(set(raw) - set(_SCENARIO_KEYS))
+    if unknown:
+        v.fail(f"{where}.{unknown[0]}",
+               f"unknown key in {where} (allowed: {', '.join([*_SCENARIO_KEYS, *_EXTRA_KEYS])})")
+    return v.table(raw, _SCENARIO_KEYS, where)
 
 
 def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenario]:
@@ -257,7 +270,7 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
         scaled = {k: raw.pop(k) for k in list(raw) if k in _SCALED_KEYS}
         direction = raw.pop("direction", None)
         crit_raw = raw.pop("criteria", {})
-        d = v.table(raw, _SCENARIO_KEYS, where)
+        d = _table_with_extras(v, raw, where)
         where = f"scenario '{d['name']}'"
         if d["name"] in names:
             v.fail(where, "name used twice")
@@ -278,7 +291,7 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
         for key in need:
             if d.get(key) is None and key not in vals:
                 v.fail(f"{where}.{key}", f"missing: a '{kind}' scenario needs {', '.join(need)}")
-        if kind in ("wind_step", "gust", "turbulence") and d["start_beat"] >= d["beats"]:
+        if kind not in ("initial", "mode") and d["start_beat"] >= d["beats"]:
             v.fail(f"{where}.start_beat", f"{d['start_beat']} is not before the end of the run ({d['beats']} beats)")
         settle = crit["settle_wingbeats"] if kind != "turbulence" or "settle_wingbeats" in crit_raw else None
         criteria = Criteria(attitude_limit=crit["attitude_limit"], settle_wingbeats=settle,

@@ -9,7 +9,8 @@ integral action:
   |λ|, i.e. the unstable pair is reflected and damped; or from a 2% settling time T_s in
   wingbeats, ω_n = 4/(ζ T_s));
 - the stable open-loop subsidences (modes 1, 4, 6) stay where they are — moving them
-  costs control for nothing;
+  costs control for nothing — unless one is slower than ρ³ × ``position_frequency``: then
+  it goes there, so that it stays distinct from (and faster than) the position poles;
 - the position, heading and integral poles are real, at ``position_frequency`` (rad per
   wingbeat) times 1, ρ, ρ² … (ρ = ``spread``) so they stay distinct.
 
@@ -65,7 +66,7 @@ AXIS_STATES: dict[str, tuple[str, ...]] = {
 
 def target_poles(plant: Plant, spec: ControllerSpec) -> tuple[np.ndarray, np.ndarray]:
     """(s-plane targets [1/s], targets in the design's plane) from the spec."""
-    s, z, _axes = _targets(plant, spec)
+    s, z, _axes, _axes_s = _targets(plant, spec)
     return s, z
 
 
@@ -110,7 +111,7 @@ def _targets(plant: Plant, spec: ControllerSpec):
         bad = [f"{z / n:.4g}" for z in s if z.real >= 0]
         raise ArgumentError(f"requested poles must be stable (Re < 0); got {', '.join(bad)} per wingbeat")
     to_plane = (lambda x: np.exp(x * spec.sample_wingbeats * plant.dt)) if spec.discrete else (lambda x: x)
-    return s, to_plane(s), None if axes is None else {k: to_plane(v) for k, v in axes.items()}
+    return (s, to_plane(s), None if axes is None else {k: to_plane(v) for k, v in axes.items()}, axes)
 
 
 def _axis_blocks(A: np.ndarray, B: np.ndarray, names: list[str], inputs: tuple[str, ...]):
@@ -136,27 +137,48 @@ def _axis_blocks(A: np.ndarray, B: np.ndarray, names: list[str], inputs: tuple[s
     return blocks
 
 
-def _place(A: np.ndarray, B: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """Single input: the unique gain (scipy's ``place_poles``).  Several inputs: python-control's
-    ``place_varga`` (Varga's Schur method, SLICOT SB01BD), whose choice among the many
-    gains that place the same poles proved far more robust here (disk margins ~0.8 against
-    0.2–0.5 for the Tits–Yang choice on the lateral axis of the bundled vehicles)."""
-    if B.shape[1] > 1:
-        return np.asarray(control.place_varga(A, B, targets))
+def _yt(A: np.ndarray, B: np.ndarray, targets: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         # the YT algorithm warns when its *robustness* iteration (conditioning of the
-        # closed-loop eigenvectors) stops early; the poles are placed all the same,
-        # and the placement error is checked by the caller
+        # closed-loop eigenvectors) stops early; the poles are placed all the same
         warnings.filterwarnings("ignore", message="Convergence was not reached")
         return np.asarray(scipy.signal.place_poles(A, B, targets, method="YT", rtol=1e-6, maxiter=200).gain_matrix)
 
 
-def _check_multiplicity(poles: np.ndarray, rank: int) -> None:
-    for z in poles:
+def _placement_error(A: np.ndarray, B: np.ndarray, K: np.ndarray, targets: np.ndarray) -> float:
+    cl = np.linalg.eigvals(A - B @ K)
+    return float(max(np.min(np.abs(cl - z)) / max(abs(z), 1e-12) for z in targets))
+
+
+def _place(A: np.ndarray, B: np.ndarray, targets: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """Single input: the unique gain (scipy's ``place_poles``).  Several inputs: python-control's
+    ``place_varga`` (Varga's Schur method, SLICOT SB01BD), whose choice among the many
+    gains that place the same poles proved far more robust here (disk margins ~0.8 against
+    0.2–0.5 for the Tits–Yang choice on the lateral axis of the bundled vehicles) — unless
+    it misses the targets (it can, on large coupled problems), then Tits–Yang."""
+    if B.shape[1] > 1:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # SLICOT's numerical-stability notes; the result is checked
+            try:
+                K = np.asarray(control.place_varga(A, B, targets))
+            except Exception:  # noqa: BLE001 - fall back below
+                K = None
+        if K is not None and np.all(np.isfinite(K)) and _placement_error(A, B, K, targets) <= tol:
+            return K
+    return _yt(A, B, targets)
+
+
+def _check_multiplicity(poles: np.ndarray, rank: int, shown: np.ndarray | None = None, where: str = "the plant",
+                        unit: str = "") -> None:
+    """A pole may be placed at most ``rank`` (independent inputs) times; ``shown`` are the
+    poles as the user gave them (per wingbeat), for the message."""
+    shown = poles if shown is None else shown
+    for z, w in zip(poles, shown):
         count = int(np.sum(np.abs(poles - z) <= 1e-9 * max(1.0, abs(z))))
         if count > rank:
-            raise ArgumentError(f"pole {z:.6g} is requested {count} times but the plant has only {rank} independent "
-                                f"inputs: a pole can be placed at most {rank} times")
+            raise ArgumentError(f"pole {w:.6g}{unit} is requested {count} times but {where} has only {rank} "
+                                f"independent input{'s' if rank != 1 else ''}: a pole can be placed at most "
+                                f"{rank} times")
 
 
 def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
@@ -166,9 +188,10 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
         raise NotStabilizableError(f"{plant.vehicle.name}: pole placement needs a controllable plant; "
                                    f"the inputs {', '.join(plant.inputs)} leave uncontrollable: {names}")
     A, B, dt = design_matrices(plant, spec)
-    s_targets, targets, axes = _targets(plant, spec)
+    s_targets, targets, axes, axes_s = _targets(plant, spec)
     rank = int(np.linalg.matrix_rank(B))
-    _check_multiplicity(targets, rank)
+    n = plant.flap_frequency
+    _check_multiplicity(targets, rank, s_targets / n, unit=" per wingbeat")
     scale = plant.state_scales()
     if spec.integral_action:
         scale = np.concatenate([scale, scale[9:12] / plant.flap_frequency])
@@ -183,7 +206,7 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
             # no axis's input answers another axis's states
             Ks = np.zeros((B.shape[1], A.shape[0]))
             for axis, (idx, cols) in blocks.items():
-                _check_multiplicity(axes[axis], len(cols))
+                _check_multiplicity(axes[axis], len(cols), axes_s[axis] / n, f"the {axis} axis", " per wingbeat")
                 Ks[np.ix_(cols, idx)] = _place(As[np.ix_(idx, idx)], Bs[np.ix_(idx, cols)], axes[axis])
         else:
             Ks = _place(As, Bs, targets)
@@ -195,7 +218,10 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
     cl = np.linalg.eigvals(A - B @ K)
     if not is_stable(cl, dt is not None):
         raise NotStabilizableError(f"pole placement gave an unstable closed loop: {np.round(cl, 4).tolist()}")
-    err = max(np.min(np.abs(cl - z)) / max(abs(z), 1e-12) for z in targets)
+    err = _placement_error(A, B, K, targets)
+    if err > 1e-6:
+        raise ArgumentError(f"pole placement missed its targets (largest relative error {err:.2e}); the request "
+                            "is numerically ill-posed for this plant")
     return Controller(name=spec.name, kind="pole_placement", plant=plant, spec=spec, dt=dt, K=K,
                       closed_loop_eigenvalues=cl, integral=spec.integral_action,
                       info={"target_poles": [[float(z.real), float(z.imag)] for z in targets],
