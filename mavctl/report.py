@@ -484,8 +484,8 @@ def _controller_pages(plt, d: ReportData, c: ControllerEvidence) -> list:
         rows.append(row)
     ax = fig.add_axes([0.03, 0.05, 0.94, 0.6])
     _table(ax, rows, ["scenario"] + list(d.fidelities) + ["avg vs resolved"], fontsize=7,
-           title="Pass/fail per scenario and fidelity (verdict, peak attitude, settling time in wingbeats; "
-                 "last column: averaged vs resolved response difference)")
+           title=_wrap("Pass/fail per scenario and fidelity — each cell: verdict, peak attitude, settling time "
+                       "in wingbeats; last column: difference of the averaged and resolved responses", 100))
     pages.append(fig)
     return pages
 
