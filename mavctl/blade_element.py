@@ -30,8 +30,7 @@ respect to the body velocity (stability derivatives) and to every kinematic para
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
@@ -286,7 +285,6 @@ class BladeElementModel:
     points_per_halfstroke: int = 24
     neglect_base_translation: bool = False
     force_model: str = "normal"
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         if self.force_model not in FORCE_MODELS:

@@ -15,13 +15,15 @@ trim (the trim state is zero: body aligned with the stroke plane, at rest).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 
 from . import dynamics as dyn
+from .linear import submatrix
+from .modes import modal_analysis
 from .controllers.base import Controller
 from .errors import ArgumentError
 from .plant import Plant, kinematic_parameters
@@ -90,10 +92,6 @@ def initial_state(scenario: Scenario, plant: Plant) -> np.ndarray:
 def mode_perturbation(plant: Plant, number: int, amplitude: float) -> np.ndarray:
     """Real part of mode ``number``'s eigenvector of the design plant's A, with its attitude
     angle (θ_b for 1–2, φ_b for 4–6) — or w/U for the heave mode 3 — equal to ``amplitude``."""
-    from .analysis import JACOBIAN_COLS  # noqa: F401  (keeps the import order explicit)
-    from .modes import modal_analysis
-    from .linear import submatrix
-    from .signals import SUBSYSTEMS
 
     sub = "longitudinal" if number <= 3 else "lateral"
     for m in modal_analysis(submatrix(plant.A, sub), sub, plant.vehicle):
@@ -140,9 +138,7 @@ AVERAGED_POINTS_PER_HALFSTROKE = 12
 
 class _AveragedStepper:
     def __init__(self, plant: Plant):
-        from dataclasses import replace
-
-        model = replace(plant.model, points_per_halfstroke=AVERAGED_POINTS_PER_HALFSTROKE, _cache={})
+        model = replace(plant.model, points_per_halfstroke=AVERAGED_POINTS_PER_HALFSTROKE)
         self.f = dyn.AveragedDynamics(model).beat
         self.plant = plant
 
@@ -297,7 +293,6 @@ def simulate(controller: Controller, scenario: Scenario, fidelity: str = "linear
 
 def open_loop(plant: Plant):
     """A controller that does nothing (u = 0): the open-loop vehicle, for comparison."""
-    from .controllers.base import Controller
     from .controllers.spec import parse_spec
 
     spec = parse_spec({"name": "open_loop", "type": "lqr", "integral_action": False}, "<open loop>")

@@ -18,7 +18,7 @@ is held for a beat.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
@@ -109,7 +109,6 @@ class AveragedDynamics:
 
     model: be.BladeElementModel
     steps_per_beat: int = 2
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def vehicle(self) -> Vehicle:
@@ -164,7 +163,6 @@ class ResolvedDynamics:
 
     model: be.BladeElementModel
     steps_per_beat: int = 18
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def vehicle(self) -> Vehicle:

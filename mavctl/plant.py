@@ -18,7 +18,6 @@ second: :meth:`Plant.a_matrix_differences` says how the two differ.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any

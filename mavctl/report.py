@@ -17,7 +17,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from . import __version__
 from . import closed_form as cf
 from . import paper
 from .analysis import Analysis, analyze
-from .closed_loop import FIDELITIES, SimulationOptions, simulate
+from .closed_loop import FIDELITIES, SimulationOptions
 from .controllers import Controller, bundled_specs, design_for, load_spec
 from .errors import ArgumentError, MavctlError
 from .modes import phase_deg
@@ -299,7 +299,6 @@ def _derivatives_page(plt, d: ReportData):
 
 def _modes_page(plt, d: ReportData):
     v = d.vehicle
-    n = v.flap_frequency
     fig = _page(plt, "Open-loop hover modes", "eigenvalues of eq. (27) (closed forms) and of the blade-element "
                                             "linearisation, at the paper's kinematics; Table IV where it exists")
     ref = paper.TABLE_IV.get(v.name, {})
@@ -365,7 +364,6 @@ def _mode_shapes_page(plt, d: ReportData):
 
 def _control_page(plt, d: ReportData):
     p = d.plant
-    v = d.vehicle
     fig = _page(plt, "Plant: control inputs and derivatives",
                 f"linearised at the hover trim; A from the {p.method} model, B from the blade-element model")
     rows = []
@@ -376,7 +374,7 @@ def _control_page(plt, d: ReportData):
         unit = "°" if name != "split_cycle_differential" else ""
         conv = (lambda x: math.degrees(x)) if unit else (lambda x: x)
         rows.append([name, dom[name]["component"]] + [f"{col[c]:+.3g}" for c in ("X", "Y", "Z", "L", "M", "N")]
-                    + [f"±{conv(hi):.3g}{unit}", f"{conv(rate) * p.dt:.3g}{unit}/beat"])
+                    + [f"[{conv(lo):.3g}, {conv(hi):+.3g}]{unit}", f"{conv(rate) * p.dt:.3g}{unit}/beat"])
     ax = fig.add_axes([0.03, 0.66, 0.94, 0.24])
     _table(ax, rows, ["input", "axis", "X/W", "Y/W", "Z/W", "L/WR", "M/WR", "N/WR", "range", "rate"], fontsize=7,
            col_widths=[0.25, 0.05, 0.08, 0.08, 0.08, 0.08, 0.08, 0.08, 0.1, 0.12],

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ._schema import UNITS, Number, Quantity, String, Table, Validator, in_range, nonnegative, positive
+from ._schema import UNITS, Number, Quantity, String, Validator, in_range, nonnegative, positive
 from . import _files
 from .errors import SpecFileError
 from .signals import STATES

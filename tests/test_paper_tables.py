@@ -7,7 +7,6 @@ from mavctl import closed_form as cf
 from mavctl import paper
 from mavctl.analysis import analyze
 
-from conftest import SPECIES
 
 
 @pytest.mark.parametrize("name", cf.DERIVATIVE_NAMES)
