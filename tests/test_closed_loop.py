@@ -152,7 +152,8 @@ def run_cli(*args):
 def _pass_cases():
     for species in SPECIES:
         for spec, fidelities in (("lqr", ("linear", "averaged", "resolved")),
-                                 ("pole_placement", ("linear", "averaged"))):
+                                 ("pole_placement", ("linear", "averaged")),
+                                 ("mpc", ("linear", "averaged")), ("nmpc", ("linear", "averaged"))):
             for fidelity in fidelities:
                 marks = [pytest.mark.slow] if fidelity != "linear" else []
                 yield pytest.param(species, spec, fidelity, marks=marks, id=f"{species}-{spec}-{fidelity}")
