@@ -249,13 +249,13 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
         except ImportError:
             raise ArgumentError("a Dask scheduler was given but dask.distributed is not installed "
                                 "(pip install 'mavctl[dask]')") from None
-        client = Client(scheduler)
-        futures = {client.submit(_batch, (nom, b)): i for i, b in enumerate(batches)}
         results: dict[int, list[float]] = {}
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()
-            if bar:
-                bar.update(len(results[futures[fut]]))
+        with Client(scheduler) as client:
+            futures = {client.submit(_batch, (nom, b), pure=False): i for i, b in enumerate(batches)}
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                if bar:
+                    bar.update(len(results[futures[fut]]))
         values = [x for i in range(len(batches)) for x in results[i]]
     elif workers in (0, 1) or len(batches) == 1:
         for b in batches:

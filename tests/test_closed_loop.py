@@ -833,3 +833,16 @@ def test_verify_cli_bad_input(tmp_path, case):
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert needle in lines[0]
     assert proc.stdout == ""
+
+
+@pytest.mark.slow
+def test_monte_carlo_on_a_dask_cluster_equals_the_local_run(controllers):
+    """The campaign leaves the machine through a Dask scheduler and comes back identical."""
+    distributed = pytest.importorskip("distributed")
+    c = controllers("bumblebee", "lqr")
+    local = monte_carlo(c, samples=40, spread=0.2, seed=3, workers=1, batch_size=10)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        remote = monte_carlo(c, samples=40, spread=0.2, seed=3, scheduler=cluster.scheduler_address, batch_size=10)
+    np.testing.assert_array_equal(remote.values, local.values)
+    assert remote.fraction_stable == local.fraction_stable and remote.worst == local.worst
