@@ -98,7 +98,18 @@ def _rk4(f, x, h):
 
 
 @dataclass(frozen=True)
-class AveragedDynamics:
+class _WingbeatDynamics:
+    """What both models share: a blade-element model and its vehicle."""
+
+    model: be.BladeElementModel
+
+    @property
+    def vehicle(self) -> Vehicle:
+        return self.model.vehicle
+
+
+@dataclass(frozen=True)
+class AveragedDynamics(_WingbeatDynamics):
     """Model (a): the cycle-averaged wrench of a blade-element model.
 
     ``rhs(x[12], params[9], wind[3]) -> ẋ[12]`` is a CasADi function; ``beat(x, params,
@@ -107,12 +118,7 @@ class AveragedDynamics:
     within 5e-6, relative, of 8 steps per beat).
     """
 
-    model: be.BladeElementModel
     steps_per_beat: int = 2
-
-    @property
-    def vehicle(self) -> Vehicle:
-        return self.model.vehicle
 
     @cached_property
     def rhs(self) -> ca.Function:
@@ -140,7 +146,7 @@ class AveragedDynamics:
 
 
 @dataclass(frozen=True)
-class ResolvedDynamics:
+class ResolvedDynamics(_WingbeatDynamics):
     """Model (b): the instantaneous, time-periodic wrench of a blade-element model.
 
     ``rhs(x[12], phase, params[9], wind[3]) -> ẋ[12]``.  ``beat(x, params, wind) ->
@@ -161,12 +167,7 @@ class ResolvedDynamics:
     fall on step boundaries; odd values are several times less accurate.
     """
 
-    model: be.BladeElementModel
     steps_per_beat: int = 18
-
-    @property
-    def vehicle(self) -> Vehicle:
-        return self.model.vehicle
 
     @cached_property
     def rhs(self) -> ca.Function:

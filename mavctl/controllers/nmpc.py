@@ -246,6 +246,16 @@ def averaged_wrench(plant: Plant, n_strips: int, points_per_halfstroke: int) -> 
 
 # -- the prediction model -----------------------------------------------------------------
 
+def _jacobians_at_hover(fn: ca.Function, n_inputs: int) -> tuple[np.ndarray, np.ndarray]:
+    """(∂fn/∂x, ∂fn/∂u) of ``fn(x[12], u[m])`` at x = 0, u = 0."""
+    x = ca.SX.sym("x", N_STATES)
+    u = ca.SX.sym("u", n_inputs)
+    y = fn(x, u)
+    A, B = ca.Function("jacobians", [x, u], [ca.jacobian(y, x), ca.jacobian(y, u)])(np.zeros(N_STATES),
+                                                                                   np.zeros(n_inputs))
+    return np.array(A), np.array(B)
+
+
 def _phi_matrices(A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """(h φ₁(hA), h φ₂(hA)) from one matrix exponential (φ₁(z) = (eᶻ − 1)/z, φ₂ = (eᶻ − 1 − z)/z²)."""
     n = A.shape[0]
@@ -295,12 +305,7 @@ class PredictionModel:
     @cached_property
     def continuous_jacobians(self) -> tuple[np.ndarray, np.ndarray]:
         """(∂ẋ/∂x, ∂ẋ/∂u) at hover."""
-        x = ca.SX.sym("x", N_STATES)
-        u = ca.SX.sym("u", self.n_inputs)
-        f = self.rhs(x, u)
-        J = ca.Function("continuous_jacobians", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u)])
-        A, B = J(np.zeros(N_STATES), np.zeros(self.n_inputs))
-        return np.array(A), np.array(B)
+        return _jacobians_at_hover(self.rhs, self.n_inputs)
 
     @cached_property
     def step(self) -> ca.Function:
@@ -347,12 +352,7 @@ class PredictionModel:
 
     def linearise(self) -> tuple[np.ndarray, np.ndarray]:
         """(A_d, B_d) of :attr:`step` at hover."""
-        x = ca.SX.sym("x", N_STATES)
-        u = ca.SX.sym("u", self.n_inputs)
-        xn = self.step(x, u)
-        J = ca.Function("discrete_jacobians", [x, u], [ca.jacobian(xn, x), ca.jacobian(xn, u)])
-        A, B = J(np.zeros(N_STATES), np.zeros(self.n_inputs))
-        return np.array(A), np.array(B)
+        return _jacobians_at_hover(self.step, self.n_inputs)
 
     def simulate(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """States (len(inputs) + 1, 12) from ``x0`` under the input sequence (K, m)."""
