@@ -131,7 +131,8 @@ def _tilt(nodes: np.ndarray, weights: np.ndarray, target: np.ndarray) -> tuple[n
             t *= 0.5
         lam, f, prob = lam - t * step, f_new, prob_new
     if np.max(np.abs(prob @ phi - target)) > 1e-12 or not np.all(np.isfinite(lam)):
-        raise ArgumentError(f"no positive chord distribution on these strips has the moments {target.tolist()}")
+        raise ArgumentError(f"no positive chord distribution on {len(nodes)} nodes has the area moments "
+                            f"(r1, r2², r3³) = {np.round(target, 6).tolist()}")
     z = phi @ lam
     return lam, -float(np.log(np.dot(weights, np.exp(z))))
 
@@ -146,24 +147,38 @@ def chord_shape(r1: float, r2: float, r3: float, n_points: int = 200) -> ChordSh
     return ChordShape(float(p), float(q), (lam0, *map(float, lam)))
 
 
+#: the most strips :func:`strips` tries before it gives up on a set of moments
+MAX_STRIPS = 64
+
+
 def strips(vehicle: Vehicle, n_strips: int) -> Strips:
     """Gauss–Jacobi strips whose areas reproduce r̂1, r̂2, r̂3 exactly (n_strips ≥ 4).
 
     The nodes are those of the beta distribution's Gauss rule; the tilt is solved on these
     very nodes, so the strips' own moments are exact at any resolution and converge to
-    :func:`chord_shape` as the strips refine.
+    :func:`chord_shape` as the strips refine.  ``n_strips`` is a minimum: moments far from
+    the beta distribution's (a chord strongly tilted toward the tip, say) cannot be carried
+    by positive areas on too few nodes, and then the count grows — one strip at a time, up
+    to :data:`MAX_STRIPS` — until they can.  ``len(result.radii)`` is the count used.
     """
     if n_strips < 4:
         raise ArgumentError(f"need at least 4 strips to match three area moments exactly, got {n_strips}")
     p, q = _beta_fit(vehicle.r1, vehicle.r2)
-    x, w = special.roots_jacobi(n_strips, q - 1.0, p - 1.0)
-    rhat = 0.5 * (1.0 + x)
-    lam, lam0 = _tilt(rhat, w, np.array([vehicle.r1, vehicle.r2**2, vehicle.r3**3]))
-    weights = w * np.exp(lam0 + rhat * lam[0] + rhat**2 * lam[1] + rhat**3 * lam[2])
-    weights /= weights.sum()
-    S = vehicle.mean_chord * vehicle.wing_length
-    return Strips(radii=rhat * vehicle.wing_length, areas=weights * S,
-                  shape=chord_shape(vehicle.r1, vehicle.r2, vehicle.r3))
+    target = np.array([vehicle.r1, vehicle.r2**2, vehicle.r3**3])
+    shape = chord_shape(vehicle.r1, vehicle.r2, vehicle.r3)  # raises if no positive chord has the moments
+    for n in range(n_strips, max(n_strips, MAX_STRIPS) + 1):
+        x, w = special.roots_jacobi(n, q - 1.0, p - 1.0)
+        rhat = 0.5 * (1.0 + x)
+        try:
+            lam, lam0 = _tilt(rhat, w, target)
+        except ArgumentError:
+            continue
+        weights = w * np.exp(lam0 + rhat * lam[0] + rhat**2 * lam[1] + rhat**3 * lam[2])
+        weights /= weights.sum()
+        S = vehicle.mean_chord * vehicle.wing_length
+        return Strips(radii=rhat * vehicle.wing_length, areas=weights * S, shape=shape)
+    raise ArgumentError(f"{vehicle.name}: no positive chord on up to {MAX_STRIPS} strips has r1={vehicle.r1:g}, "
+                        f"r2={vehicle.r2:g}, r3={vehicle.r3:g}")
 
 
 # -- the instantaneous wrench of one wing -------------------------------------------------

@@ -253,6 +253,11 @@ def _check_physics(v: Vehicle, where: str) -> None:
     if not (v.r1 < v.r2 < v.r3 <= 1.0):
         fail("wing.r1, wing.r2, wing.r3",
              f"({v.r1:g}, {v.r2:g}, {v.r3:g}) must satisfy r1 < r2 < r3 <= 1")
+    # moments of a distribution on [0, 1]: E[r³] < E[r²] < E[r]
+    if not (v.r3**3 < v.r2**2 < v.r1):
+        fail("wing.r1, wing.r2, wing.r3",
+             f"({v.r1:g}, {v.r2:g}, {v.r3:g}): no wing has these area moments; a chord on [0, R] needs "
+             f"r3^3 < r2^2 < r1 (here {v.r3**3:.4g}, {v.r2**2:.4g}, {v.r1:.4g})")
     eig = np.linalg.eigvalsh(v.inertia_matrix)
     if eig.min() <= 0:
         fail("body.inertia",

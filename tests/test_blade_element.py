@@ -341,3 +341,19 @@ def test_mean_lift_scales_with_the_square_of_stroke_speed():
     k2 = kin.Kinematics.symmetric(1.3 * k.flap_frequency,
                                   kin.WingKinematics(0.8 * k.left.stroke_amplitude))
     assert m.mean_wrench(k2)[2] == pytest.approx(z0 * (1.3 * 0.8) ** 2, rel=1e-12)
+
+
+def test_strips_grow_until_positive_areas_carry_the_moments():
+    """A chord tilted toward the tip (r̂ = 0.5, 0.55, 0.6) cannot sit on four Gauss–Jacobi
+    nodes with positive areas; the strips grow until it can, and the moments stay exact."""
+    from dataclasses import replace
+
+    v = replace(load_vehicle("bumblebee"), r1=0.5, r2=0.55, r3=0.6)
+    s = be.strips(v, 4)
+    assert len(s.radii) > 4 and np.all(s.areas > 0)
+    for k, r in ((1, v.r1), (2, v.r2), (3, v.r3)):
+        assert s.moment_radius(k, v.wing_length) == pytest.approx(r, rel=1e-10)
+    # and the hover derivatives do not depend on how many strips it took
+    J = be.BladeElementModel(v, n_strips=4, points_per_halfstroke=12).stability_jacobian(kin.from_vehicle(v))
+    J8 = be.BladeElementModel(v, n_strips=8, points_per_halfstroke=12).stability_jacobian(kin.from_vehicle(v))
+    np.testing.assert_allclose(J, J8, rtol=1e-9, atol=1e-12 * np.abs(J).max())

@@ -134,3 +134,10 @@ def test_optional_sections_default(tmp_path, fruit_fly_text):
     text = _sub(text, r"^split_cycle = .*$\n", "")
     v = load_vehicle(_write(tmp_path, text))
     assert v.air_density == 1.2 and v.gravity == 9.81 and v.split_cycle == 0.5
+
+
+def test_impossible_area_moments_are_refused(tmp_path, fruit_fly_text):
+    """r̂1 < r̂2 < r̂3 ≤ 1 holds, but no chord on [0, R] has E[r³] ≥ E[r²]."""
+    text = _sub(_sub(fruit_fly_text, r"^r2 = .*$", "r2 = 0.6"), r"^r3 = .*$", "r3 = 0.72")
+    with pytest.raises(VehicleFileError, match=r"r3\^3 < r2\^2 < r1"):
+        load_vehicle(_write(tmp_path, text))
