@@ -79,6 +79,17 @@ class StringList:
 
 
 @dataclass(frozen=True)
+class NumberList:
+    """A list of finite numbers (each checked by ``check``), at least ``min_length`` long."""
+
+    required: bool = True
+    default: tuple[float, ...] | None = None
+    check: Callable[[float], str | None] | None = None
+    min_length: int = 1
+    doc: str = ""
+
+
+@dataclass(frozen=True)
 class Bool:
     required: bool = True
     default: bool | None = None
@@ -199,6 +210,14 @@ class Validator:
             if len(raw) < spec.min_length:
                 self.fail(name, f"needs at least {spec.min_length} entries, got {len(raw)}")
             return tuple(raw)
+        if isinstance(spec, NumberList):
+            if not isinstance(raw, list) or not all(_is_number(x) for x in raw):
+                self.fail(name, f"expected a list of numbers, got {raw!r}")
+            if len(raw) < spec.min_length:
+                self.fail(name, f"needs at least {spec.min_length} numbers, got {len(raw)}")
+            for k, x in enumerate(raw):
+                self._finite_and_check(float(x), spec.check, f"{name}[{k}]", repr(x))
+            return tuple(float(x) for x in raw)
         if isinstance(spec, Bool):
             if not isinstance(raw, bool):
                 self.fail(name, f"expected true or false, got {raw!r}")

@@ -60,12 +60,13 @@ class Strips:
 
     radii : (N,) array — strip radius from the wing base [m]
     areas : (N,) array — strip area c(r)·dr [m²]; sums to the wing area c̄R
-    shape : ChordShape — the continuous chord distribution the strips sample
+    shape : ChordShape | None — the continuous chord distribution the strips sample (None:
+        the vehicle file's measured chord table)
     """
 
     radii: np.ndarray
     areas: np.ndarray
-    shape: "ChordShape"
+    shape: "ChordShape | None"
 
     def moment_radius(self, k: int, wing_length: float) -> float:
         """r̂_k(S) of the strips: (Σ A r^k / (S R^k))^(1/k) [-]."""
@@ -149,6 +150,29 @@ def chord_shape(r1: float, r2: float, r3: float, n_points: int = 200) -> ChordSh
 
 #: the most strips :func:`strips` tries before it gives up on a set of moments
 MAX_STRIPS = 64
+#: the least strips on a measured chord table
+TABLE_STRIPS = 8
+
+
+def _table_strips(vehicle: Vehicle, n: int) -> Strips:
+    """Strips on a measured chord: Gauss–Legendre nodes over the span, areas from the
+    piecewise-linear chord, tilted (as for the beta shape) so that the strips carry the
+    table's own area moments exactly — the table's kinks would otherwise cost accuracy."""
+    from .vehicle import chord_table_moments
+
+    radius, chord = (np.asarray(a, float) for a in vehicle.chord_table)
+    _area, r1, r2, r3 = chord_table_moments(radius, chord)
+    x, w = np.polynomial.legendre.leggauss(n)
+    rhat = 0.5 * (x + 1.0)
+    base = 0.5 * w * np.interp(rhat, radius, chord)
+    if np.any(base <= 0):
+        raise ArgumentError(f"{vehicle.name}: wing.chord_table: the chord must be > 0 inside the span "
+                            f"(a strip at r/R = {rhat[np.argmin(base)]:.3g} has none)")
+    lam, lam0 = _tilt(rhat, base, np.array([r1, r2**2, r3**3]))
+    weights = base * np.exp(lam0 + rhat * lam[0] + rhat**2 * lam[1] + rhat**3 * lam[2])
+    weights /= weights.sum()
+    S = vehicle.mean_chord * vehicle.wing_length
+    return Strips(radii=rhat * vehicle.wing_length, areas=weights * S, shape=None)
 
 
 def strips(vehicle: Vehicle, n_strips: int) -> Strips:
@@ -163,6 +187,8 @@ def strips(vehicle: Vehicle, n_strips: int) -> Strips:
     """
     if n_strips < 4:
         raise ArgumentError(f"need at least 4 strips to match three area moments exactly, got {n_strips}")
+    if vehicle.chord_table is not None:
+        return _table_strips(vehicle, max(n_strips, TABLE_STRIPS))
     p, q = _beta_fit(vehicle.r1, vehicle.r2)
     target = np.array([vehicle.r1, vehicle.r2**2, vehicle.r3**3])
     shape = chord_shape(vehicle.r1, vehicle.r2, vehicle.r3)  # raises if no positive chord has the moments

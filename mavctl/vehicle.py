@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from . import _files
-from ._schema import Number, Quantity, String, StringList, Table, Validator, in_range, positive
+from ._schema import (Number, NumberList, Quantity, String, StringList, Table, Validator, in_range, nonnegative,
+                      positive)
 from .errors import VehicleFileError
 
 DEG = math.pi / 180.0
@@ -89,6 +90,14 @@ SCHEMA: dict[str, Any] = {
             "r1": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂1(S): first moment of area / R"),
             "r2": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂2(S)"),
             "r3": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂3(S)"),
+            "chord_table": Table(
+                {
+                    "radius": NumberList(check=in_range(0.0, 1.0), min_length=2, doc="r / R, from 0 to 1, increasing"),
+                    "chord": NumberList(check=nonnegative, min_length=2, doc="c / c̄ at those radii"),
+                },
+                required=False,
+                doc="a measured chord, piecewise linear between the points; the strip model uses it",
+            ),
         }
     ),
     "kinematics": Table(
@@ -163,6 +172,7 @@ class Vehicle:
     trim_variable : str — "stroke_amplitude" or "flap_frequency": what carries the weight
     max_stroke_amplitude : float — trim limit of Φ [rad]
     max_flap_frequency : float — trim limit of n [Hz]
+    chord_table : (radius, chord) or None — a measured chord, r/R and c/c̄, piecewise linear
     inputs : tuple[str] — the control inputs (conventions §5)
     actuator_limits : tuple of (input, min, max, rate) — perturbation range about trim and
         rate limit per second, SI; see :meth:`limits`
@@ -193,6 +203,7 @@ class Vehicle:
     trim_variable: str = "stroke_amplitude"
     max_stroke_amplitude: float = math.pi
     max_flap_frequency: float = math.inf
+    chord_table: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     inputs: tuple[str, ...] = DEFAULT_INPUTS
     actuator_limits: tuple[tuple[str, float, float, float], ...] = ()
     label: str = ""
@@ -258,6 +269,8 @@ def _check_physics(v: Vehicle, where: str) -> None:
         fail("wing.r1, wing.r2, wing.r3",
              f"({v.r1:g}, {v.r2:g}, {v.r3:g}): no wing has these area moments; a chord on [0, R] needs "
              f"r3^3 < r2^2 < r1 (here {v.r3**3:.4g}, {v.r2**2:.4g}, {v.r1:.4g})")
+    if v.chord_table is not None:
+        _check_chord_table(v, fail)
     eig = np.linalg.eigvalsh(v.inertia_matrix)
     if eig.min() <= 0:
         fail("body.inertia",
@@ -273,6 +286,41 @@ def _check_physics(v: Vehicle, where: str) -> None:
         value = getattr(v, key)
         if not (math.isfinite(value) and value > 0):
             fail(key, f"{value!r} must be a finite number > 0")
+
+
+#: how closely a chord table must reproduce the file's c̄, r̂1, r̂2, r̂3 [relative]
+CHORD_TABLE_TOLERANCE = 5e-3
+
+
+def chord_table_moments(radius, chord) -> tuple[float, float, float, float]:
+    """(∫ĉ dr̂, r̂1, r̂2, r̂3) of a piecewise-linear chord ĉ(r̂) (exact: Gauss–Legendre per segment)."""
+    x, w = np.polynomial.legendre.leggauss(3)
+    r, c = np.asarray(radius, float), np.asarray(chord, float)
+    m = np.zeros(4)
+    for a, b, ca_, cb in zip(r[:-1], r[1:], c[:-1], c[1:]):
+        t = 0.5 * (x + 1.0)
+        rr = a + (b - a) * t
+        cc = ca_ + (cb - ca_) * t
+        for k in range(4):
+            m[k] += 0.5 * (b - a) * np.dot(w, cc * rr**k)
+    area = m[0]
+    return float(area), float(m[1] / area), float((m[2] / area) ** 0.5), float((m[3] / area) ** (1 / 3))
+
+
+def _check_chord_table(v: "Vehicle", fail) -> None:
+    radius, chord = v.chord_table
+    key = "wing.chord_table"
+    if len(radius) != len(chord):
+        fail(key, f"radius has {len(radius)} entries but chord has {len(chord)}; they must pair up")
+    if radius[0] != 0.0 or radius[-1] != 1.0 or any(b <= a for a, b in zip(radius, radius[1:])):
+        fail(f"{key}.radius", f"{list(radius)} must increase strictly from 0 to 1 (r / R)")
+    area, r1, r2, r3 = chord_table_moments(radius, chord)
+    tol = CHORD_TABLE_TOLERANCE
+    for name, got, want in (("mean chord (∫ c/c̄ dr/R)", area, 1.0), ("r1", r1, v.r1), ("r2", r2, v.r2),
+                            ("r3", r3, v.r3)):
+        if abs(got / want - 1) > tol:
+            fail(key, f"the table gives {name} = {got:.4g} but the file says {want:.4g} "
+                      f"(they must agree within {tol:.1%})")
 
 
 def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
@@ -294,6 +342,8 @@ def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
         Ixx=body["inertia"]["Ixx"], Iyy=body["inertia"]["Iyy"], Izz=body["inertia"]["Izz"],
         Ixz=body["inertia"]["Ixz"],
         wing_length=wing["length"], mean_chord=wing["mean_chord"], r1=wing["r1"], r2=wing["r2"], r3=wing["r3"],
+        chord_table=None if wing["chord_table"] is None else (wing["chord_table"]["radius"],
+                                                              wing["chord_table"]["chord"]),
         flap_frequency=kin["flap_frequency"], stroke_amplitude=kin["stroke_amplitude"],
         stroke_offset=kin["stroke_offset"], split_cycle=kin["split_cycle"],
         rotation_amplitude=kin["rotation_amplitude"],

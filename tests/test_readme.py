@@ -37,3 +37,13 @@ def test_readme_describes_every_cli_option():
                                    capture_output=True, text=True).stdout
         for option in set(re.findall(r"(--[a-z][a-z-]+)", help_text)) - {"--help"}:
             assert option in readme, (command, option)
+
+
+def test_readme_vehicle_example_is_a_valid_vehicle_file(tmp_path):
+    from mavctl.vehicle import load_vehicle
+
+    block = re.search(r"## Vehicle files.*?```toml\n(.*?)```", _readme(), re.S).group(1)
+    path = tmp_path / "example.toml"
+    path.write_text(block)
+    v = load_vehicle(path)
+    assert v.name == "fruit_fly" and v.chord_table is not None

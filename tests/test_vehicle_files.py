@@ -141,3 +141,65 @@ def test_impossible_area_moments_are_refused(tmp_path, fruit_fly_text):
     text = _sub(_sub(fruit_fly_text, r"^r2 = .*$", "r2 = 0.6"), r"^r3 = .*$", "r3 = 0.72")
     with pytest.raises(VehicleFileError, match=r"r3\^3 < r2\^2 < r1"):
         load_vehicle(_write(tmp_path, text))
+
+
+# -- measured chord tables ---------------------------------------------------------------------
+
+def _table(radius, chord):
+    fmt = lambda xs: "[" + ", ".join(repr(float(x)) for x in xs) + "]"  # noqa: E731
+    return f"\n[wing.chord_table]\nradius = {fmt(radius)}\nchord = {fmt(chord)}\n"
+
+
+def _measured_like_fruit_fly(n=41):
+    """A 'measured' chord: the moment-matched shape of the fruit fly sampled at n points."""
+    import numpy as np
+
+    from mavctl.blade_element import chord_shape
+
+    r = np.linspace(0.0, 1.0, n)
+    c = chord_shape(0.49, 0.545, 0.59)(r)
+    return r, c / np.trapezoid(c, r)
+
+
+def _with_table(text, radius, chord):
+    return text.replace("\n[kinematics]", _table(radius, chord) + "\n[kinematics]", 1)
+
+
+def test_chord_table_drives_the_strip_model(tmp_path, fruit_fly_text):
+
+    from mavctl import blade_element as be
+    from mavctl import kinematics as kin
+    from mavctl.vehicle import chord_table_moments
+
+    r, c = _measured_like_fruit_fly()
+    v = load_vehicle(_write(tmp_path, _with_table(fruit_fly_text, r, c)))
+    assert v.chord_table is not None and len(v.chord_table[0]) == 41
+    _area, r1, r2, r3 = chord_table_moments(*v.chord_table)
+    s = be.strips(v, 4)
+    assert len(s.radii) >= be.TABLE_STRIPS and s.shape is None
+    for k, want in ((1, r1), (2, r2), (3, r3)):  # the table's own moments, exactly
+        assert s.moment_radius(k, v.wing_length) == pytest.approx(want, rel=1e-10)
+    assert s.areas.sum() == pytest.approx(v.mean_chord * v.wing_length, rel=1e-12)
+    # the hover derivatives depend on the chord through its moments: within the table's
+    # departure from the file's r1, r2, r3 of the moment-only model
+    k = kin.from_vehicle(v)
+    J_table = be.BladeElementModel(v).stability_jacobian(k)
+    J_moments = be.BladeElementModel(load_vehicle("fruit_fly")).stability_jacobian(k)
+    for i, j in ((0, 0), (1, 1), (2, 2), (3, 3), (4, 4), (5, 5)):
+        assert J_table[i, j] == pytest.approx(J_moments[i, j], rel=2e-2)
+
+
+@pytest.mark.parametrize("radius, chord, words", [
+    ([0.0, 0.5, 1.0], [0.0, 1.0], ["3 entries", "2"]),
+    ([0.1, 0.5, 1.0], [0.0, 2.0, 0.0], ["increase strictly from 0 to 1"]),
+    ([0.0, 0.6, 0.5, 1.0], [0.0, 1.0, 1.0, 0.0], ["increase strictly"]),
+    ([0.0, 0.5, 1.0], [0.0, -1.0, 0.0], ["chord[1]", ">= 0"]),
+    ([0.0, 1.0], [1.0, 1.0], ["r1 = 0.5", "0.49", "agree within"]),
+])
+def test_bad_chord_tables(tmp_path, fruit_fly_text, radius, chord, words):
+    with pytest.raises(VehicleFileError) as info:
+        load_vehicle(_write(tmp_path, _with_table(fruit_fly_text, radius, chord)))
+    message = str(info.value)
+    assert "wing.chord_table" in message
+    for word in words:
+        assert word in message, (word, message)
