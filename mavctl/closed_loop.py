@@ -204,20 +204,18 @@ class _ResolvedStepper:
         return np.array(x_next).ravel() - self.ripple, np.array(x_mean).ravel()
 
 
-_STEPPERS: dict[tuple, Any] = {}
-
-
 def _stepper(plant: Plant, fidelity: str, options: SimulationOptions):
-    """Build (and cache per plant) the one-beat map of a fidelity."""
-    key = (id(plant), fidelity, options.resolved_steps_per_beat)
-    if key not in _STEPPERS:
+    """Build (and keep with the plant, for its lifetime) the one-beat map of a fidelity."""
+    key = (fidelity, options.resolved_steps_per_beat)
+    cache = plant.simulation_cache
+    if key not in cache:
         if fidelity == "linear":
-            _STEPPERS[key] = (_LinearStepper(plant), plant)
+            cache[key] = _LinearStepper(plant)
         elif fidelity == "averaged":
-            _STEPPERS[key] = (_AveragedStepper(plant), plant)
+            cache[key] = _AveragedStepper(plant)
         else:
-            _STEPPERS[key] = (_ResolvedStepper(plant, options.resolved_steps_per_beat), plant)
-    return _STEPPERS[key][0]
+            cache[key] = _ResolvedStepper(plant, options.resolved_steps_per_beat)
+    return cache[key]
 
 
 def noise_scales(plant: Plant) -> np.ndarray:

@@ -203,7 +203,3 @@ class ResolvedDynamics(_WingbeatDynamics):
         return ca.Function("resolved_beat", [x, params, wind], [x_next, x_mean],
                            ["x", "params", "wind"], ["x_next", "x_mean"])
 
-
-def hover_state() -> np.ndarray:
-    """The hover reference state (all zero)."""
-    return np.zeros(N_STATES)

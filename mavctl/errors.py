@@ -28,9 +28,5 @@ class NotStabilizableError(MavctlError, ValueError):
     """The chosen inputs leave an unstable mode uncontrollable."""
 
 
-class InfeasibleError(MavctlError, RuntimeError):
-    """An optimisation problem (MPC, NLP) has no solution that satisfies its constraints."""
-
-
 class ArgumentError(MavctlError, ValueError):
     """A function or CLI argument is outside what is allowed."""

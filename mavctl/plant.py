@@ -219,6 +219,11 @@ class Plant:
         return np.array([U, U, U, n, n, n, 1, 1, 1, R, R, R])
 
     @cached_property
+    def simulation_cache(self) -> dict:
+        """Simulators built for this plant (by :mod:`mavctl.closed_loop`), freed with it."""
+        return {}
+
+    @cached_property
     def controllability(self) -> list[ModeControllability]:
         """PBH test per distinct eigenvalue of A, in scaled coordinates, with mode names."""
         return pbh(self.A, self.B, self.state_scales(), self.limits.upper - self.limits.lower, self.vehicle)

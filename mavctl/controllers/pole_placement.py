@@ -114,7 +114,7 @@ def _targets(plant: Plant, spec: ControllerSpec):
     return (s, to_plane(s), None if axes is None else {k: to_plane(v) for k, v in axes.items()}, axes)
 
 
-def _axis_blocks(A: np.ndarray, B: np.ndarray, names: list[str], inputs: tuple[str, ...]):
+def _axis_blocks(A: np.ndarray, B: np.ndarray, names: list[str]):
     """Index sets (states, inputs) of the axes if A and B are block-diagonal over them, else None."""
     blocks = {}
     colmax = np.abs(B).max(axis=0)
@@ -129,7 +129,7 @@ def _axis_blocks(A: np.ndarray, B: np.ndarray, names: list[str], inputs: tuple[s
     if used != sorted(set(used)) or len(used) != B.shape[1]:
         return None  # an input acts on two axes (or on none)
     scale = np.abs(A).max()
-    for a1, (i1, c1) in blocks.items():
+    for a1, (i1, _c1) in blocks.items():
         for a2, (i2, c2) in blocks.items():
             if a1 != a2 and (np.abs(A[np.ix_(i1, i2)]).max(initial=0) > 1e-9 * scale
                              or np.abs(B[np.ix_(i1, c2)]).max(initial=0) > 1e-9 * colmax[c2].max(initial=0)):
@@ -199,7 +199,7 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
     Ti = np.diag(scale)
     As, Bs = T @ A @ Ti, T @ B
     names = design_state_names(spec.integral_action)
-    blocks = _axis_blocks(As, Bs, names, plant.inputs) if axes is not None else None
+    blocks = _axis_blocks(As, Bs, names) if axes is not None else None
     try:
         if blocks is not None:
             # the axes are decoupled: place each on its own, so that K is block-diagonal and
