@@ -12,14 +12,22 @@ LONGITUDINAL: tuple[str, ...] = ("u", "w", "q", "theta_b")
 LATERAL: tuple[str, ...] = ("v", "p", "r", "phi_b")
 SUBSYSTEMS: dict[str, tuple[str, ...]] = {"longitudinal": LONGITUDINAL, "lateral": LATERAL}
 
-#: Units of each state, for tables and plots.
-STATE_UNITS: dict[str, str] = {
-    "u": "m/s", "v": "m/s", "w": "m/s", "p": "rad/s", "q": "rad/s", "r": "rad/s",
-    "phi_b": "rad", "theta_b": "rad", "psi_b": "rad", "x": "m", "y": "m", "z": "m",
-}
+#: Index of each state in :data:`STATES`.
+STATE_INDEX: dict[str, int] = {s: i for i, s in enumerate(STATES)}
 
 #: Control inputs (perturbations of the wing kinematics from trim) and their units.
 INPUTS: tuple[str, ...] = ("stroke_amplitude", "stroke_amplitude_differential", "stroke_offset",
                            "split_cycle_differential")
 INPUT_UNITS: dict[str, str] = {"stroke_amplitude": "rad", "stroke_amplitude_differential": "rad",
                                "stroke_offset": "rad", "split_cycle_differential": "-", "flap_frequency": "Hz"}
+
+#: Where the hover matrix A comes from: the paper's closed forms or the strip model.
+METHODS: tuple[str, ...] = ("analytical", "blade-element")
+
+#: Closed-loop model fidelities, cheapest first.
+FIDELITIES: tuple[str, ...] = ("linear", "averaged", "resolved")
+
+#: The paper's mode numbers and names (conventions §4).
+MODE_NAMES: dict[int, str] = {1: "fast longitudinal subsidence", 2: "longitudinal oscillation",
+                              3: "heave subsidence", 4: "fast lateral subsidence", 5: "lateral oscillation",
+                              6: "slow lateral subsidence"}
