@@ -148,8 +148,7 @@ def bench_linear_mpc(plant: Plant, spec: str = "mpc", steps: int = 300, x0: np.n
                 wall[run, k], solver[run, k] = t1 - t0, last.solve_time
             iterations.append(last.iterations)
             x = Ad @ x + Bd @ u
-    info = controller.info
-    note = f"{info['fallbacks']} fallbacks, {info['inaccurate']} inaccurate; final |x|∞ {np.abs(x).max():.1e}"
+    note = f"{controller.fallbacks} fallbacks, {controller.inaccurate} inaccurate; final |x|∞ {np.abs(x).max():.1e}"
     return (Timing("linear MPC (mavctl, OSQP)", wall.min(axis=0), solver.min(axis=0), np.array(iterations), note),
             controller)
 
@@ -205,7 +204,7 @@ def cvxpy_mpc(controller: MPCController):
     from mavctl.controllers.lqr import lqr_gain
     P = lqr_gain(A, B, Q, R, dt).S
     mpc = spec.mpc
-    N, (nx, m) = mpc["horizon"], B.shape
+    N, (nx, m) = mpc.horizon, B.shape
     lim = plant.limits
     sx, su = 1 / np.sqrt(np.diag(Q)), 1 / np.sqrt(np.diag(R))
     As, Bs = A * sx / sx[:, None], B * su / sx[:, None]
@@ -214,8 +213,8 @@ def cvxpy_mpc(controller: MPCController):
     rate = lim.per_beat(dt) / su
     lo, hi = lim.lower / su, lim.upper / su
     att = [STATES.index(s) for s in BOUNDED]
-    b = mpc["attitude_bound"] / sx[att]
-    rho = mpc["soft_penalty"]
+    b = mpc.attitude_bound / sx[att]
+    rho = mpc.soft_penalty
 
     X = cp.Variable((nx, N + 1))
     V = cp.Variable((m, N))
@@ -244,8 +243,8 @@ def bench_cvxpy(controller: MPCController, steps: int = 300, x0: np.ndarray | No
     problem, x0_par, u_prev_par, U = cvxpy_mpc(controller)
     Ad, Bd = discrete_plant(plant, controller.dt)
     pos = [STATES.index(s) for s in INTEGRATED]
-    options = dict(solver=cp.OSQP, warm_start=True, eps_abs=mpc["tolerance"], eps_rel=mpc["tolerance"],
-                   max_iter=mpc["max_iterations"], polish=False)
+    options = dict(solver=cp.OSQP, warm_start=True, eps_abs=mpc.tolerance, eps_rel=mpc.tolerance,
+                   max_iter=mpc.max_iterations, polish=False)
     x0 = perturbation() if x0 is None else x0
     t0 = time.perf_counter()
     x0_par.value, u_prev_par.value = np.zeros(x0_par.shape), np.zeros(u_prev_par.shape)

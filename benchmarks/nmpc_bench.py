@@ -92,7 +92,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
 
 def _spec(spec: str | ControllerSpec, overrides: dict[str, Any] | None) -> ControllerSpec:
     s = load_spec(spec)
-    return dataclasses.replace(s, nmpc={**s.nmpc, **(overrides or {})}) if overrides else s
+    return dataclasses.replace(s, nmpc=dataclasses.replace(s.nmpc, **overrides)) if overrides else s
 
 
 def _initial_state() -> np.ndarray:
@@ -145,16 +145,16 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
         c = design(plant, s)
         _run(c, plant, min(beats, 20))           # untimed warm-up
         steps, solves, x = _run(c, plant, beats)
-        fallbacks += c.info["fallbacks"]
+        fallbacks += c.fallbacks
         all_steps += steps
         all_solves += solves
         st = np.array(steps)
         per[name] = {"median_s": float(np.median(st)), "p99_s": float(np.percentile(st, 99)),
                      "median_wingbeats": float(np.median(st) / FRUIT_FLY_WINGBEAT),
                      "p99_wingbeats": float(np.percentile(st, 99) / FRUIT_FLY_WINGBEAT),
-                     "fallbacks": int(c.info["fallbacks"]), "final_state_max": float(np.abs(x).max())}
+                     "fallbacks": int(c.fallbacks), "final_state_max": float(np.abs(x).max())}
     st = np.array(all_steps)
-    return {"controller": s.name, "settings": dict(s.nmpc), "steps": int(st.size), "fallbacks": int(fallbacks),
+    return {"controller": s.name, "settings": dataclasses.asdict(s.nmpc), "steps": int(st.size), "fallbacks": int(fallbacks),
             "median_s": float(np.median(st)), "p99_s": float(np.percentile(st, 99)), "max_s": float(st.max()),
             "median_wingbeats": float(np.median(st) / FRUIT_FLY_WINGBEAT),
             "p99_wingbeats": float(np.percentile(st, 99) / FRUIT_FLY_WINGBEAT),
@@ -179,10 +179,10 @@ def prediction_accuracy(plant: Plant, spec: str | ControllerSpec = "nmpc", sampl
     U, n, R = v.mean_flapping_speed, plant.flap_frequency, v.wing_length
     w = s.weights
     half = 0.5 * (plant.limits.upper - plant.limits.lower)
-    box = np.concatenate([[w["velocity"] * U] * 3, [w["rate"] * n] * 3, w["input"] * half])
+    box = np.concatenate([[w.velocity * U] * 3, [w.rate * n] * 3, w.input * half])
     norm = np.array([1, 1, 1, 1 / R, 1 / R, 1 / R]) / v.weight
     quad = quadratic_wrench(plant)
-    coarse = averaged_wrench(plant, s.nmpc["n_strips"], s.nmpc["points_per_halfstroke"])
+    coarse = averaged_wrench(plant, s.nmpc.n_strips, s.nmpc.points_per_halfstroke)
 
     def exact(z):
         return np.array(plant.model.averaged(z[:6], p0 + M @ z[6:])).ravel()
@@ -220,7 +220,7 @@ def prediction_accuracy(plant: Plant, spec: str | ControllerSpec = "nmpc", sampl
     out["linearisation_error"] = {}
     for label, over in (("quadratic", {}), ("averaged", {"wrench_model": "averaged"})):
         pm = prediction_model(plant, _spec(s, over))
-        A, B = pm.linearise()
+        A, B = pm.linearize()
         out["linearisation_error"][label] = {"A": float(np.linalg.norm(A - Ad) / np.linalg.norm(Ad)),
                                              "B": float(np.linalg.norm(B - Bd) / np.linalg.norm(Bd))}
 
@@ -272,7 +272,7 @@ def replaced_modes(controller) -> dict[int, dict[str, complex]]:
     Ac = pm.continuous_jacobians[0]
     dt = controller.dt
     n = controller.plant.flap_frequency
-    A, B = pm.linearise()
+    A, B = pm.linearize()
     k = len(controller.K[0]) - A.shape[0]
     Aa = np.block([[A, np.zeros((A.shape[0], k))], [dt * np.eye(k, A.shape[0], 9), np.eye(k)]]) if k else A
     Ba = np.vstack([B, np.zeros((k, B.shape[1]))])

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -28,10 +26,9 @@ from mavctl.controllers.spec import parse_spec
 from mavctl.errors import ArgumentError, NotStabilizableError, SpecFileError
 from mavctl.linear import submatrix
 from mavctl.modes import modal_analysis
-from mavctl.plant import build_plant
 from mavctl.signals import INPUTS, STATES
 
-from conftest import ROOT, SPECIES
+from conftest import SPECIES, run_cli
 
 I = {s: k for k, s in enumerate(STATES)}
 INTEGRAL_STATES = ["integral_x", "integral_y", "integral_z"]
@@ -52,22 +49,6 @@ DIRECT_INTEGRAL = [[-0.06, 0.0], [-0.08, 0.0], [-0.11, 0.0]]
 
 
 # -- helpers ----------------------------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def plants():
-    """``plants(species, inputs=None)``: the analytical design plant, one trim per species."""
-    cache = {}
-
-    def get(species, inputs=None):
-        if species not in cache:
-            cache[species] = build_plant(species)
-        p = cache[species]
-        if inputs is None:
-            return p
-        return build_plant(p.vehicle, inputs=inputs, model=p.model, trim=p.trim)
-
-    return get
-
 
 def make_spec(**fields):
     return parse_spec({"name": "test", "type": "lqr", **fields}, "<test spec>")
@@ -118,10 +99,6 @@ def open_loop_modes(plant):
             out[m.number] = m.eigenvalue
     assert sorted(k for k in out if k is not None) == [1, 2, 3, 4, 5, 6]
     return out
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "mavctl", *args], capture_output=True, text=True, cwd=ROOT)
 
 
 # -- LQR ----------------------------------------------------------------------------------
@@ -360,9 +337,9 @@ def test_bundled_specs_load(name):
     assert s.type == name and s.name == name
     assert s.discrete and s.sample_wingbeats == 1 and s.integral_action
     assert s.path.endswith(f"{name}.toml")
-    assert s.weights["attitude"] == pytest.approx(math.radians(10))
+    assert s.weights.attitude == pytest.approx(math.radians(10))
     if name == "pole_placement":
-        assert s.poles["placement"] == "specification"
+        assert s.poles.placement == "specification"
         assert s.axis("lateral").damping_ratio == 0.7
 
 

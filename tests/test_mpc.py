@@ -24,7 +24,6 @@ from mavctl.controllers.base import bryson_weights, design_matrices
 from mavctl.controllers.lqr import design_lqr
 from mavctl.controllers.mpc import MPCController, design_mpc
 from mavctl.controllers.spec import parse_spec
-from mavctl.plant import build_plant
 from mavctl.signals import STATES
 
 from conftest import ROOT, SPECIES
@@ -44,18 +43,6 @@ def mpc_spec(integral_action: bool | None = None, **mpc):
 
 def bound(deg: float) -> dict:
     return {"value": deg, "unit": "deg"}
-
-
-@pytest.fixture(scope="module")
-def plants():
-    cache = {}
-
-    def get(species):
-        if species not in cache:
-            cache[species] = build_plant(species)
-        return cache[species]
-
-    return get
 
 
 def simulate(plant, controller, x0, steps):
@@ -92,7 +79,7 @@ def small_state(plant, spec, K, A, B, seed=0):
     rng = np.random.default_rng(seed)
     x = rng.standard_normal(12) * plant.state_scales() * 0.01
     x[8] = 0.0  # heading: the controller turns the position error into the heading frame
-    lim, N = plant.limits, spec.mpc["horizon"]
+    lim, N = plant.limits, spec.mpc.horizon
     nx = A.shape[0]
     e = np.concatenate([x, np.zeros(nx - 12)])
     usage, u_prev = 0.0, np.zeros(B.shape[1])
@@ -101,7 +88,7 @@ def small_state(plant, spec, K, A, B, seed=0):
         usage = max(usage, np.max(u / lim.upper), np.max(u / lim.lower),
                     np.max(np.abs(u - u_prev) / lim.per_beat(plant.dt)))
         e, u_prev = A @ e + B @ u, u
-        usage = max(usage, abs(e[PHI]) / spec.mpc["attitude_bound"], abs(e[THETA]) / spec.mpc["attitude_bound"])
+        usage = max(usage, abs(e[PHI]) / spec.mpc.attitude_bound, abs(e[THETA]) / spec.mpc.attitude_bound)
     return x * 0.2 / usage
 
 
@@ -183,7 +170,7 @@ def test_attitude_bound_holds_where_it_is_active(plants, species):
     hard = design_mpc(plant, mpc_spec(soft_constraints=False, attitude_bound=bound(b / DEG)))
     xs, us, _ = simulate(plant, hard, x0, 120)
     assert hard.info["fallbacks"] == 0  # the bound can be held
-    tolerance = hard.spec.mpc["tolerance"]  # OSQP's, on the attitude rows in units of the bound
+    tolerance = hard.spec.mpc.tolerance  # OSQP's, on the attitude rows in units of the bound
     assert np.max(np.abs(xs[1:, [PHI, THETA]])) <= b * (1 + 10 * tolerance)
     assert_within_limits(plant, hard, us)
 

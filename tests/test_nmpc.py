@@ -30,7 +30,7 @@ I_PHI, I_THETA = STATES.index("phi_b"), STATES.index("theta_b")
 
 
 def _with(spec, **nmpc):
-    return dataclasses.replace(spec, nmpc={**spec.nmpc, **nmpc})
+    return dataclasses.replace(spec, nmpc=dataclasses.replace(spec.nmpc, **nmpc))
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +39,9 @@ def spec():
 
 
 @pytest.fixture(scope="module")
-def plants(spec):
-    return {s: build_plant(s, method=spec.design_model) for s in SPECIES}
+def plants(plants, spec):
+    """The session's plants (conftest) on the spec's design model, by species."""
+    return {s: plants(s, spec.design_model) for s in SPECIES}
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +77,7 @@ def test_design_reports_the_lqr_of_its_linearisation(controllers, species):
     d = json.loads(json.dumps(c.to_dict()))      # what `mavctl design PLANT nmpc --json` prints
     assert d["type"] == "nmpc" and d["stable"] is True and d["eigenvalue_plane"] == "z"
     assert np.array(d["K"]).shape == (len(c.inputs), 15)
-    A, B = c.prediction.linearise()
+    A, B = c.prediction.linearize()
     n = A.shape[0]
     Aa = np.block([[A, np.zeros((n, 3))], [c.dt * np.eye(3, n, 9), np.eye(3)]])
     Ba = np.vstack([B, np.zeros((3, B.shape[1]))])
@@ -90,7 +91,7 @@ def test_linearised_prediction_model_is_the_zoh_of_the_blade_element_plant(plant
     plant = plants[species]
     be_plant = build_plant(species, method="blade-element", model=plant.model, trim=plant.trim)
     sysd = be_plant.discrete()
-    A, B = controllers[species].prediction.linearise()
+    A, B = controllers[species].prediction.linearize()
     assert np.allclose(A, np.asarray(sysd.A), rtol=1e-8, atol=1e-10 * np.abs(sysd.A).max())
     assert np.allclose(B, np.asarray(sysd.B), rtol=1e-8, atol=1e-10 * np.abs(sysd.B).max())
 

@@ -2,8 +2,9 @@
 
 Every method takes a :class:`~mavctl.plant.Plant` and a validated
 :class:`~mavctl.controllers.spec.ControllerSpec` and returns a
-:class:`~mavctl.controllers.base.Controller` — one interface for the closed-loop
-simulator: ``step(x, reference) -> u``, ``reset()``.
+:class:`~mavctl.controllers.base.Controller` (a frozen design plus its runtime state) — one
+interface for the closed-loop simulator, :class:`~mavctl.controllers.base.ControlLaw`:
+``step(x, reference) -> u``, ``reset()``, ``inputs``, ``dt``.
 
 >>> from mavctl.controllers import design_for
 >>> controller = design_for("fruit_fly", "lqr")        # doctest: +SKIP
@@ -14,42 +15,33 @@ from __future__ import annotations
 
 from typing import Callable
 
+from ..errors import SpecFileError
 from ..plant import Plant, build_plant
 from ..vehicle import Vehicle
-from .base import Controller, bryson_weights, design_matrices
-from .lqr import LQRResult, design_lqr, lqr_gain
-from .pole_placement import design_pole_placement
-from .spec import ControllerSpec, bundled_specs, load_spec
+from .base import ControlLaw, Controller, Design, bryson_weights, design_matrices, linear_design_model
+from .lqr import LQRDesign, LQRResult, design_lqr, lqr_gain
+from .mpc import MPCController, MPCDesign, design_mpc
+from .nmpc import NMPCController, NMPCDesign, design_nmpc
+from .pole_placement import PolePlacementDesign, design_pole_placement
+from .spec import ControllerSpec, MPCOptions, NMPCOptions, Weights, bundled_specs, load_spec
 
-__all__ = ["Controller", "ControllerSpec", "LQRResult", "bryson_weights", "bundled_specs", "design",
-           "design_for", "design_lqr", "design_matrices", "design_pole_placement", "load_spec", "lqr_gain"]
+__all__ = ["ControlLaw", "Controller", "ControllerSpec", "Design", "LQRDesign", "LQRResult", "MPCController",
+           "MPCDesign", "MPCOptions", "NMPCController", "NMPCDesign", "NMPCOptions", "PolePlacementDesign", "Weights",
+           "bryson_weights", "bundled_specs", "design", "design_for", "design_lqr", "design_matrices", "design_mpc",
+           "design_nmpc", "design_pole_placement", "linear_design_model", "load_spec", "lqr_gain"]
 
-
-def _designers() -> dict[str, Callable[[Plant, ControllerSpec], Controller]]:
-    out: dict[str, Callable[[Plant, ControllerSpec], Controller]] = {
-        "lqr": design_lqr, "pole_placement": design_pole_placement}
-    try:
-        from .mpc import design_mpc
-        out["mpc"] = design_mpc
-    except ImportError:  # pragma: no cover - module added by the MPC work
-        pass
-    try:
-        from .nmpc import design_nmpc
-        out["nmpc"] = design_nmpc
-    except ImportError:  # pragma: no cover
-        pass
-    return out
+#: The synthesis routine of each spec ``type``.
+DESIGNERS: dict[str, Callable[[Plant, ControllerSpec], Controller]] = {
+    "lqr": design_lqr, "pole_placement": design_pole_placement, "mpc": design_mpc, "nmpc": design_nmpc}
 
 
 def design(plant: Plant, spec: ControllerSpec | str) -> Controller:
     """Synthesise the controller a spec describes on ``plant``."""
     spec = load_spec(spec)
-    designers = _designers()
-    if spec.type not in designers:
-        from ..errors import SpecFileError
+    if spec.type not in DESIGNERS:
         raise SpecFileError(f"{spec.path}: type: {spec.type!r} has no synthesis routine here "
-                            f"(available: {', '.join(designers)})")
-    return designers[spec.type](plant, spec)
+                            f"(available: {', '.join(DESIGNERS)})")
+    return DESIGNERS[spec.type](plant, spec)
 
 
 def design_for(vehicle: Vehicle | str, spec: ControllerSpec | str, plant: Plant | None = None) -> Controller:

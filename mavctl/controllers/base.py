@@ -2,18 +2,25 @@
 
 A controller maps the state perturbation from trim (12 states, conventions §5) and an
 optional reference state to the input perturbations (the plant's inputs), once per
-sample.  Internal state — integrators, warm starts, the previous input — lives in the
-controller: :meth:`Controller.reset` clears it.
+sample (:class:`ControlLaw`).  What was designed — gain, closed-loop poles, spec — is a
+frozen :class:`Design`; a :class:`Controller` holds one design plus its runtime state
+(integrators, warm starts, the previous input), which :meth:`Controller.reset` clears.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
+import control
 import numpy as np
 
+from ..errors import ArgumentError
+from ..frames import to_heading_frame, wrap_angle
 from ..plant import Plant
+from ..scales import state_scales
 from ..signals import STATES
 from .spec import ControllerSpec
 
@@ -23,6 +30,24 @@ _INTEGRATED_INDEX = np.array([STATES.index(s) for s in INTEGRATED])
 _IX, _IY, _IPSI = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
 
 
+@runtime_checkable
+class ControlLaw(Protocol):
+    """What the closed loop runs: ``step`` once every ``dt`` (None: once per wingbeat of the plant).
+
+    inputs : the plant inputs ``step`` returns perturbations of
+    dt : how often ``step`` runs [s]; None: once per wingbeat of the plant it runs on
+    """
+
+    inputs: tuple[str, ...]
+    dt: float | None
+
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """Input perturbations [SI] for the 12-state perturbation ``x`` [SI] (and reference state)."""
+
+    def reset(self) -> None:
+        """Clear the runtime state."""
+
+
 def bryson_weights(plant: Plant, spec: ControllerSpec, integral: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Diagonal Q and R by Bryson's rule from the spec's allowed excursions (scaled by the vehicle).
 
@@ -30,51 +55,62 @@ def bryson_weights(plant: Plant, spec: ControllerSpec, integral: bool | None = N
     action, Q gains three entries for the integrated x, y, z errors.
     """
     w = spec.weights
-    v = plant.vehicle
-    U, n, R = v.mean_flapping_speed, plant.flap_frequency, v.wing_length
-    xmax = {"u": w["velocity"] * U, "v": w["velocity"] * U, "w": w["velocity"] * U,
-            "p": w["rate"] * n, "q": w["rate"] * n, "r": w["rate"] * n,
-            "phi_b": w["attitude"], "theta_b": w["attitude"], "psi_b": w["heading"],
-            "x": w["position"] * R, "y": w["position"] * R, "z": w["position"] * R}
-    q = [1.0 / xmax[s] ** 2 for s in STATES]
+    fraction = np.array([w.velocity] * 3 + [w.rate] * 3 + [w.attitude] * 2 + [w.heading] + [w.position] * 3)
+    xmax = fraction * state_scales(plant.vehicle, plant.flap_frequency)
+    q = list(1.0 / xmax ** 2)
     if spec.integral_action if integral is None else integral:
-        q += [1.0 / (w["position_integral"] * R / n) ** 2] * len(INTEGRATED)
+        q += [1.0 / (w.position_integral * plant.vehicle.wing_length / plant.flap_frequency) ** 2] * len(INTEGRATED)
     half_range = 0.5 * (plant.limits.upper - plant.limits.lower)
-    r = 1.0 / (w["input"] * half_range) ** 2
+    r = 1.0 / (w.input * half_range) ** 2
     return np.diag(q), np.diag(r)
+
+
+def linear_design_model(plant: Plant, dt: float | None, integral: bool) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """(A, B, dt) of a linear design: the plant continuous (dt None) or ZOH-discrete at ``dt`` [s],
+    with the x, y, z integrators appended when ``integral``."""
+    if dt is None:
+        A, B = plant.A, plant.B
+    else:
+        sysd = plant.discrete(dt=dt)
+        A, B = np.asarray(sysd.A), np.asarray(sysd.B)
+    if integral:
+        A, B = augment_with_integrators(A, B, dt)
+    return A, B, dt
+
+
+def spec_sample_time(plant: Plant, spec: ControllerSpec) -> float | None:
+    """The spec's sample time on ``plant`` [s] (``sample_wingbeats`` / n), None for a continuous design."""
+    return spec.sample_wingbeats * plant.dt if spec.discrete else None
 
 
 def design_matrices(plant: Plant, spec: ControllerSpec, integral: bool | None = None
                     ) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """(A, B, dt) of the design model: continuous or ZOH-discrete, with integrators if asked.
+    """(A, B, dt) of the design model a spec asks for (:func:`linear_design_model`).
 
     Integrators: ξ̇ = (x, y, z) − reference (continuous), ξ⁺ = ξ + dt·((x, y, z) − reference).
     """
     integral = spec.integral_action if integral is None else integral
-    if spec.discrete:
-        dt = spec.sample_wingbeats * plant.dt
-        sysd = plant.discrete(dt=dt)
-        A, B = np.asarray(sysd.A), np.asarray(sysd.B)
-    else:
-        dt = None
-        A, B = plant.A, plant.B
-    if integral:
-        A, B = augment_with_integrators(A, B, dt)
-    return A, B, dt
+    return linear_design_model(plant, spec_sample_time(plant, spec), integral)
 
 
 def augment_with_integrators(A: np.ndarray, B: np.ndarray, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
     """Append the x, y, z error integrators: ξ̇ = (x, y, z) (continuous), ξ⁺ = ξ + dt·(x, y, z) (discrete)."""
     n, m = B.shape
     k = len(INTEGRATED)
-    C = np.zeros((k, n))
-    for i, s in enumerate(INTEGRATED):
-        C[i, STATES.index(s)] = 1.0
+    C = _integrated_rows(n)
     if dt is None:
         A = np.block([[A, np.zeros((n, k))], [C, np.zeros((k, k))]])
     else:
         A = np.block([[A, np.zeros((n, k))], [dt * C, np.eye(k)]])
     return A, np.vstack([B, np.zeros((k, m))])
+
+
+def _integrated_rows(n: int) -> np.ndarray:
+    """(3, n) selector of the integrated states x, y, z."""
+    C = np.zeros((len(INTEGRATED), n))
+    for i, s in enumerate(INTEGRATED):
+        C[i, STATES.index(s)] = 1.0
+    return C
 
 
 def is_stable(eigenvalues: np.ndarray, discrete: bool, margin: float = 1e-9) -> bool:
@@ -86,35 +122,96 @@ def design_state_names(integral: bool) -> list[str]:
     return list(STATES) + ([f"integral_{s}" for s in INTEGRATED] if integral else [])
 
 
-@dataclass
-class Controller:
-    """Base class: a state-feedback law u = −K (x̃ − x̃_ref) with optional integrators.
+@dataclass(frozen=True, eq=False)
+class Design:
+    """What a synthesis produced: a state-feedback law u = −K (x̃ − x̃_ref) with optional integrators.
 
-    Attributes
-    ----------
-    name : str — the spec's name
-    kind : str — lqr, pole_placement, mpc or nmpc
+    name : str — the spec's name (or the one given to :meth:`Controller.from_gain`)
+    kind : str — lqr, pole_placement, mpc, nmpc or from_gain
     plant : Plant — the design plant
-    spec : ControllerSpec
-    dt : float | None — sample time of the design (None: continuous design)
-    K : (m, n) array — the linear law (for MPC: the gain of the unconstrained law)
-    closed_loop_eigenvalues : array — in the s-plane (continuous) or z-plane (discrete)
-    integral : bool — integral action on x, y, z
+    spec : ControllerSpec | None — None for a gain designed elsewhere
+    dt : float | None — sample time of the design [s] (None: continuous design)
+    K : (m, n) array — the linear law, SI (for MPC/NMPC: the gain of the unconstrained law)
+    closed_loop_eigenvalues : array — s-plane [1/s] (continuous) or z-plane (discrete)
+    integral : bool — integral action on x, y, z (n = 15 instead of 12)
     """
 
     name: str
     kind: str
     plant: Plant
-    spec: ControllerSpec
+    spec: ControllerSpec | None
     dt: float | None
     K: np.ndarray
     closed_loop_eigenvalues: np.ndarray
     integral: bool
-    info: dict[str, Any] = field(default_factory=dict)
-    _xi: np.ndarray = field(default=None, repr=False)
 
-    def __post_init__(self):
+    def extras(self) -> dict[str, Any]:
+        """The method's own design data, JSON-ready (none for a bare gain)."""
+        return {}
+
+
+@dataclass(init=False, eq=False)
+class Controller:
+    """A :class:`Design` and the runtime state of its law (see the module docstring).
+
+    ``Controller(design)``, or ``Controller(name=…, kind=…, …)`` with the :class:`Design`
+    fields (``Controller(design, K=…)`` replaces fields of the design, so
+    ``dataclasses.replace(controller, K=…)`` works too).  The design's fields are
+    read-only attributes of the controller.
+    """
+
+    design: Design
+    #: the design class keyword construction builds
+    design_type = Design
+
+    def __init__(self, design: Design | None = None, **changes: Any):
+        options = {f.name for f in dataclasses.fields(self) if f.name != "design"}
+        for key in [k for k in changes if k in options]:
+            setattr(self, key, changes.pop(key))
+        if design is None:
+            design = self.design_type(**changes)
+        elif changes:
+            design = dataclasses.replace(design, **changes)
+        self.design = design
         self.reset()
+
+    @classmethod
+    def from_gain(cls, plant: Plant, K: np.ndarray, dt: float | None = None, *, name: str = "from_gain") -> Controller:
+        """A controller for a gain designed elsewhere (python-control, MATLAB), u = −K x̃.
+
+        K : (m, 12), or (m, 15) with the x, y, z integrators (integral action inferred from the shape), SI
+        dt : None for a continuous design (run once per wingbeat), else the sample time of a
+            discrete design [s], a whole number of wingbeats
+        The closed-loop eigenvalues are those of A − BK on the plant (continuous, or ZOH at dt).
+        """
+        K = np.array(K, dtype=float)
+        m, n = len(plant.inputs), len(STATES)
+        shapes = [(m, n), (m, n + len(INTEGRATED))]
+        if K.shape not in shapes:
+            raise ArgumentError(f"gain K must have shape {shapes[0]} or {shapes[1]} (with the x, y, z integrators) "
+                                f"for the plant's {m} inputs {', '.join(plant.inputs)}; got shape {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise ArgumentError("gain K must be finite")
+        if dt is not None:
+            beats = dt / plant.dt if isinstance(dt, (int, float)) and math.isfinite(dt) else math.nan
+            if not (math.isfinite(beats) and round(beats) >= 1 and abs(beats - round(beats)) <= 1e-9 * beats):
+                raise ArgumentError(f"sample time dt must be a whole number of wingbeats (1/n = {plant.dt:.6g} s); "
+                                    f"got dt = {dt!r} s ({beats:.6g} wingbeats)")
+        integral = K.shape == shapes[1]
+        A, B, _ = linear_design_model(plant, dt, integral)
+        return cls(Design(name=name, kind="from_gain", plant=plant, spec=None, dt=dt, K=K,
+                          closed_loop_eigenvalues=np.linalg.eigvals(A - B @ K), integral=integral))
+
+    # -- the design's fields ---------------------------------------------------------
+    name = property(lambda self: self.design.name, doc="the design's name")
+    kind = property(lambda self: self.design.kind, doc="lqr, pole_placement, mpc, nmpc, from_gain, …")
+    plant = property(lambda self: self.design.plant, doc="the design plant")
+    spec = property(lambda self: self.design.spec, doc="the spec (None for a gain designed elsewhere)")
+    dt = property(lambda self: self.design.dt, doc="sample time of the design [s] (None: continuous)")
+    K = property(lambda self: self.design.K, doc="the linear law (m, n), SI")
+    closed_loop_eigenvalues = property(lambda self: self.design.closed_loop_eigenvalues,
+                                       doc="s-plane [1/s] or z-plane closed-loop eigenvalues")
+    integral = property(lambda self: self.design.integral, doc="integral action on x, y, z")
 
     @property
     def inputs(self) -> tuple[str, ...]:
@@ -133,22 +230,42 @@ class Controller:
         """How often the controller runs in a sampled loop [s]: its dt, or one wingbeat."""
         return self.dt if self.dt is not None else self.plant.dt
 
+    @property
+    def sample_wingbeats(self) -> int:
+        """Wingbeats per sample (1 for a continuous design, which runs once per wingbeat)."""
+        return 1 if self.dt is None else int(round(self.dt / self.plant.dt))
+
+    def design_model(self) -> tuple[np.ndarray, np.ndarray, float | None]:
+        """(A, B, dt) the gain was designed on: the plant continuous or ZOH-discrete at dt, with the
+        x, y, z integrators appended under integral action (:func:`linear_design_model`)."""
+        return linear_design_model(self.plant, self.dt, self.integral)
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """A fresh dict: the design's extras and the runtime counters (:meth:`diagnostics`)."""
+        return {**self.design.extras(), **self.diagnostics()}
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Runtime counters (none for a linear law)."""
+        return {}
+
     def reset(self) -> None:
         """Clear internal state (integrators, warm starts, previous input)."""
         self._xi = np.zeros(len(INTEGRATED))
 
-    def _augmented_error(self, x: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
+    def _augmented_error(self, x: np.ndarray, reference: np.ndarray | None,
+                         xi: np.ndarray | None = None) -> np.ndarray:
         """State error for the linear law: the horizontal position error is turned into the
         heading frame (Rz(−ψ_b)) and the heading error wrapped to (−π, π], so the law —
-        linearised about ψ_b = 0 — means the same at any heading."""
+        linearised about ψ_b = 0 — means the same at any heading; with the integrators ``xi``
+        (default: the controller's) appended under integral action."""
         x = np.asarray(x, dtype=float)
         if x.shape != (len(STATES),):
             raise ValueError(f"state must have {len(STATES)} entries ({' '.join(STATES)}), got shape {x.shape}")
         e = x - (np.zeros(len(STATES)) if reference is None else np.asarray(reference, dtype=float))
-        e[_IPSI] = (e[_IPSI] + np.pi) % (2 * np.pi) - np.pi
-        c, s = np.cos(x[_IPSI]), np.sin(x[_IPSI])
-        e[_IX], e[_IY] = c * e[_IX] + s * e[_IY], -s * e[_IX] + c * e[_IY]
-        return np.concatenate([e, self._xi]) if self.integral else e
+        e[_IPSI] = wrap_angle(e[_IPSI])
+        e[_IX], e[_IY] = to_heading_frame(e[_IX], e[_IY], x[_IPSI])
+        return np.concatenate([e, self._xi if xi is None else xi]) if self.integral else e
 
     def _advance_integrators(self, e: np.ndarray, u: np.ndarray | None = None) -> None:
         """Integrate the position error — unless ``u`` is outside the actuator range
@@ -167,6 +284,23 @@ class Controller:
         u = -self.K @ e
         self._advance_integrators(e, u)
         return u
+
+    def as_iosystem(self) -> control.StateSpace:
+        """The law as a python-control system: inputs the plant's states (:data:`STATES`), outputs
+        the plant's inputs, states the x, y, z integrators (``integral_x`` …); continuous, or
+        discrete at dt.  Linear: the law linearised about ψ_b = 0 (no heading-frame turn, no
+        wrap) without the conditional integration, so ``control.interconnect`` with
+        ``plant.continuous()`` / ``plant.discrete(dt)`` has the design's closed-loop eigenvalues."""
+        K = np.asarray(self.K, dtype=float)
+        m, n = K.shape[0], len(STATES)
+        k = len(INTEGRATED) if self.integral else 0
+        C_int = _integrated_rows(n)
+        if self.dt is None:
+            A, B, dt = np.zeros((k, k)), C_int[:k], 0
+        else:
+            A, B, dt = np.eye(k), self.dt * C_int[:k], self.dt
+        return control.ss(A, B, -K[:, n:], -K[:, :n], dt, inputs=list(STATES), outputs=list(self.inputs),
+                          states=[f"integral_{s}" for s in INTEGRATED][:k], name=f"{self.name}[law]")
 
     def to_dict(self) -> dict[str, Any]:
         ev = np.asarray(self.closed_loop_eigenvalues)

@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import control
 import numpy as np
 
 from ..errors import NotStabilizableError
 from ..plant import Plant
-from .base import Controller, bryson_weights, design_matrices, is_stable
+from .base import Controller, Design, bryson_weights, design_matrices, is_stable
 from .spec import ControllerSpec
+
+#: What the linear-algebra synthesis routines (python-control, slycot, scipy) raise when the
+#: problem has no solution: dimension and value errors, slycot's parameter (ValueError) and
+#: arithmetic (ArithmeticError) errors, numpy's LinAlgError (a ValueError).
+SYNTHESIS_ERRORS: tuple[type[Exception], ...] = (ValueError, ArithmeticError, np.linalg.LinAlgError)
 
 
 @dataclass(frozen=True)
@@ -61,7 +67,7 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, dt: flo
             Ks, Ss, _E = control.lqr(As, Bs, Qs, Rs)
         else:
             Ks, Ss, _E = control.dlqr(As, Bs, Qs, Rs)
-    except Exception as exc:  # python-control / slycot / scipy raise various types
+    except SYNTHESIS_ERRORS as exc:
         raise NotStabilizableError(f"LQR synthesis failed: {exc}") from None
     K = su[:, None] * np.asarray(Ks) / sx[None, :]
     S = np.asarray(Ss) / sx[:, None] / sx[None, :]
@@ -73,12 +79,22 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, dt: flo
     return result
 
 
+@dataclass(frozen=True, eq=False)
+class LQRDesign(Design):
+    """An LQR design: the :class:`~.base.Design` fields and the Riccati residual (‖res‖ / ‖S‖ [-])."""
+
+    riccati_residual: float
+
+    def extras(self) -> dict[str, Any]:
+        return {"riccati_residual": self.riccati_residual}
+
+
 def design_lqr(plant: Plant, spec: ControllerSpec) -> Controller:
     """An LQR controller from Bryson weights of the spec, on the continuous or discrete plant."""
     plant.require_stabilizable()
     A, B, dt = design_matrices(plant, spec)
     Q, R = bryson_weights(plant, spec)
     result = lqr_gain(A, B, Q, R, dt)
-    return Controller(name=spec.name, kind="lqr", plant=plant, spec=spec, dt=dt, K=result.K,
-                      closed_loop_eigenvalues=result.eigenvalues, integral=spec.integral_action,
-                      info={"riccati_residual": result.riccati_residual()})
+    return Controller(LQRDesign(name=spec.name, kind="lqr", plant=plant, spec=spec, dt=dt, K=result.K,
+                                closed_loop_eigenvalues=result.eigenvalues, integral=spec.integral_action,
+                                riccati_residual=result.riccati_residual()))

@@ -26,19 +26,43 @@ from __future__ import annotations
 import math
 import warnings
 
+from dataclasses import dataclass
+from typing import Any
+
 import control
 import numpy as np
 import scipy.signal
 
 from ..errors import ArgumentError, NotStabilizableError
+from ..linear import submatrix
+from ..modes import modal_analysis
 from ..plant import Plant
-from .base import Controller, design_matrices, design_state_names, is_stable
+from ..scales import state_scales
+from .base import Controller, Design, design_matrices, design_state_names, is_stable
+from .lqr import SYNTHESIS_ERRORS
 from .spec import ControllerSpec
 
-def _open_loop_modes(plant: Plant) -> dict[int, complex]:
-    from ..linear import submatrix
-    from ..modes import modal_analysis
 
+@dataclass(frozen=True, eq=False)
+class PolePlacementDesign(Design):
+    """A pole-placement design: the :class:`~.base.Design` fields and
+
+    target_poles : array — the targets in the design's plane (s [1/s] or z)
+    target_poles_per_wingbeat : array — the s-plane targets divided by n [-]
+    placement_error : float — largest relative distance of a closed-loop pole from its target [-]
+    """
+
+    target_poles: np.ndarray
+    target_poles_per_wingbeat: np.ndarray
+    placement_error: float
+
+    def extras(self) -> dict[str, Any]:
+        pair = lambda zs: [[float(z.real), float(z.imag)] for z in zs]  # noqa: E731
+        return {"target_poles": pair(self.target_poles), "target_poles_per_wingbeat": pair(self.target_poles_per_wingbeat),
+                "placement_error": self.placement_error}
+
+
+def _open_loop_modes(plant: Plant) -> dict[int, complex]:
     out = {}
     for sub in ("longitudinal", "lateral"):
         for m in modal_analysis(submatrix(plant.A, sub), sub, plant.vehicle):
@@ -74,8 +98,8 @@ def _targets(plant: Plant, spec: ControllerSpec):
     n = plant.flap_frequency
     integral = spec.integral_action
     size = 12 + (3 if integral else 0)
-    if spec.poles["placement"] == "direct":
-        given = spec.poles["values"]
+    if spec.poles.placement == "direct":
+        given = spec.poles.values
         s = []
         for z in given:
             s.append(z * n)
@@ -161,7 +185,7 @@ def _place(A: np.ndarray, B: np.ndarray, targets: np.ndarray, tol: float = 1e-6)
             warnings.simplefilter("ignore")  # SLICOT's numerical-stability notes; the result is checked
             try:
                 K = np.asarray(control.place_varga(A, B, targets))
-            except Exception:  # noqa: BLE001 - fall back below
+            except SYNTHESIS_ERRORS:  # fall back below
                 K = None
         if K is not None and np.all(np.isfinite(K)) and _placement_error(A, B, K, targets) <= tol:
             return K
@@ -192,7 +216,7 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
     rank = int(np.linalg.matrix_rank(B))
     n = plant.flap_frequency
     _check_multiplicity(targets, rank, s_targets / n, unit=" per wingbeat")
-    scale = plant.state_scales()
+    scale = state_scales(plant.vehicle, plant.flap_frequency)
     if spec.integral_action:
         scale = np.concatenate([scale, scale[9:12] / plant.flap_frequency])
     T = np.diag(1.0 / scale)
@@ -212,7 +236,7 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
             Ks = _place(As, Bs, targets)
     except ArgumentError:
         raise
-    except Exception as exc:
+    except SYNTHESIS_ERRORS as exc:
         raise ArgumentError(f"pole placement failed: {exc}") from None
     K = Ks @ T
     cl = np.linalg.eigvals(A - B @ K)
@@ -222,9 +246,7 @@ def design_pole_placement(plant: Plant, spec: ControllerSpec) -> Controller:
     if err > 1e-6:
         raise ArgumentError(f"pole placement missed its targets (largest relative error {err:.2e}); the request "
                             "is numerically ill-posed for this plant")
-    return Controller(name=spec.name, kind="pole_placement", plant=plant, spec=spec, dt=dt, K=K,
-                      closed_loop_eigenvalues=cl, integral=spec.integral_action,
-                      info={"target_poles": [[float(z.real), float(z.imag)] for z in targets],
-                            "target_poles_per_wingbeat": [[float(z.real / plant.flap_frequency),
-                                                           float(z.imag / plant.flap_frequency)] for z in s_targets],
-                            "placement_error": float(err)})
+    return Controller(PolePlacementDesign(name=spec.name, kind="pole_placement", plant=plant, spec=spec, dt=dt, K=K,
+                                          closed_loop_eigenvalues=cl, integral=spec.integral_action,
+                                          target_poles=np.asarray(targets), target_poles_per_wingbeat=s_targets.real / n + 1j * (s_targets.imag / n),
+                                          placement_error=float(err)))

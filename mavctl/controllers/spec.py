@@ -16,16 +16,16 @@ works on every vehicle without tuning:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 from .. import _files
 from .._schema import Bool, Number, Quantity, String, Table, Validator, in_range, positive
 from ..errors import SpecFileError
+from ..scales import DEG
 
 TYPES: tuple[str, ...] = ("lqr", "pole_placement", "mpc", "nmpc")
-DEG = math.pi / 180
 
 _positive_number = lambda default, doc="": Number(required=False, default=default, check=positive, doc=doc)  # noqa: E731
 
@@ -109,12 +109,100 @@ SCHEMA: dict[str, Any] = {
 
 
 @dataclass(frozen=True)
+class Weights:
+    """Bryson's rule: the largest allowed excursion of each state group and of the inputs.
+
+    velocity : × U [-];  rate : rad per wingbeat [-];  attitude, heading : [rad];
+    position : × R [-];  position_integral : × R × wingbeats [-];  input : × the actuator's half range [-]
+    """
+
+    velocity: float
+    rate: float
+    attitude: float
+    heading: float
+    position: float
+    position_integral: float
+    input: float
+
+
+@dataclass(frozen=True)
 class AxisSpec:
+    """Target poles of one axis (heave, longitudinal, lateral), see :mod:`.pole_placement`.
+
+    damping_ratio : ζ [-];  natural_frequency : ω_n / n [rad per wingbeat] (None: from the open loop);
+    settling_wingbeats : 2% settling time [wingbeats] (None: not given);
+    position_frequency : [rad per wingbeat];  spread : ratio of successive position poles [-]
+    """
+
     damping_ratio: float
-    natural_frequency: float | None  # rad per wingbeat; None: from the open loop
+    natural_frequency: float | None
     settling_wingbeats: float | None
-    position_frequency: float        # rad per wingbeat
+    position_frequency: float
     spread: float
+
+
+@dataclass(frozen=True)
+class PoleSpec:
+    """``[poles]``: ``placement`` "specification" (per-axis targets) or "direct" (``values``,
+    complex poles per wingbeat [-], conjugates implied)."""
+
+    placement: str
+    heave: AxisSpec
+    longitudinal: AxisSpec
+    lateral: AxisSpec
+    values: tuple[complex, ...] | None
+
+
+@dataclass(frozen=True)
+class MPCOptions:
+    """``[mpc]`` of a spec (see :mod:`mavctl.controllers.mpc`).
+
+    horizon : N [samples];  attitude_bound : b [rad];  soft_constraints : slack the attitude rows;
+    soft_penalty : ρ [-] (weight of the squared violation, as a fraction of b);
+    rate_limits : enforce the vehicle's input rate limits;  max_iterations : OSQP's budget;
+    tolerance : OSQP's eps_abs and eps_rel [-]
+    """
+
+    horizon: int
+    attitude_bound: float
+    soft_constraints: bool
+    soft_penalty: float
+    rate_limits: bool
+    max_iterations: int
+    tolerance: float
+
+
+@dataclass(frozen=True)
+class NMPCOptions:
+    """``[nmpc]`` of a spec (see :mod:`mavctl.controllers.nmpc`; choices in :data:`SCHEMA`).
+
+    horizon : N [samples];  solver, qpsol, hessian : the NLP solver, sqpmethod's QP solver and Hessian;
+    max_iterations : per step (1 = real-time iteration);  points_per_halfstroke, n_strips : the
+    "averaged" wrench model's resolution;  attitude_bound : b [rad];  wrench_model, integrator,
+    substeps : the prediction model;  soft_penalty : ρ [-];  rate_limits : per sample;
+    tolerance : NLP tolerance [-];  jit : compile the NLP with the C compiler
+    """
+
+    horizon: int
+    solver: str
+    max_iterations: int
+    points_per_halfstroke: int
+    n_strips: int
+    attitude_bound: float
+    wrench_model: str
+    integrator: str
+    substeps: int
+    qpsol: str
+    hessian: str
+    soft_penalty: float
+    rate_limits: bool
+    tolerance: float
+    jit: bool
+
+
+def _typed(cls, table: dict[str, Any]):
+    """The frozen dataclass ``cls`` from a validated table (the schema's keys are its fields)."""
+    return cls(**{f.name: table[f.name] for f in fields(cls)})
 
 
 @dataclass(frozen=True)
@@ -128,10 +216,10 @@ class ControllerSpec:
     sample_wingbeats: int
     design_model: str
     integral_action: bool
-    weights: dict[str, float]
-    poles: dict[str, Any]
-    mpc: dict[str, Any]
-    nmpc: dict[str, Any]
+    weights: Weights
+    poles: PoleSpec
+    mpc: MPCOptions
+    nmpc: NMPCOptions
     path: str | None = None
 
     @property
@@ -139,9 +227,7 @@ class ControllerSpec:
         return self.time == "discrete"
 
     def axis(self, name: str) -> AxisSpec:
-        a = self.poles[name]
-        return AxisSpec(a["damping_ratio"], a["natural_frequency"], a["settling_wingbeats"],
-                        a["position_frequency"], a["spread"])
+        return getattr(self.poles, name)
 
 
 def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
@@ -159,18 +245,21 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
         a = poles[axis]
         if a["natural_frequency"] is not None and a["settling_wingbeats"] is not None:
             raise SpecFileError(f"{path}: poles.{axis}: give natural_frequency or settling_wingbeats, not both")
-    poles["values"] = None
+    parsed = None
     if poles["placement"] == "direct":
         if values is None:
             raise SpecFileError(f"{path}: poles.values: placement = \"direct\" needs a list of [re, im] pairs "
                                 "(units of the flap frequency n: per wingbeat)")
-        poles["values"] = _parse_poles(values, path)
+        parsed = tuple(_parse_poles(values, path))
     elif values is not None:
         raise SpecFileError(f"{path}: poles.values: given, but placement is {poles['placement']!r} (use \"direct\")")
+    pole_spec = PoleSpec(placement=poles["placement"], values=parsed,
+                         **{axis: _typed(AxisSpec, poles[axis]) for axis in ("heave", "longitudinal", "lateral")})
     return ControllerSpec(name=d["name"], type=d["type"], description=d["description"], time=d["time"],
                           sample_wingbeats=d["sample_wingbeats"], design_model=d["design_model"],
-                          integral_action=d["integral_action"], weights=d["weights"], poles=poles, mpc=d["mpc"],
-                          nmpc=d["nmpc"], path=str(path))
+                          integral_action=d["integral_action"], weights=_typed(Weights, d["weights"]),
+                          poles=pole_spec, mpc=_typed(MPCOptions, d["mpc"]), nmpc=_typed(NMPCOptions, d["nmpc"]),
+                          path=str(path))
 
 
 def _parse_poles(values: Any, path) -> list[complex]:

@@ -1,0 +1,234 @@
+"""The NMPC design and its runtime law: one NLP solve per sample, warm starts and the LQR
+fallback (see :mod:`mavctl.controllers.nmpc`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import control
+import numpy as np
+
+from ...errors import ArgumentError, SpecFileError
+from ...plant import Plant
+from ...signals import STATES
+from ..base import INTEGRATED, Controller, Design, augment_with_integrators, bryson_weights
+from ..lqr import lqr_gain
+from ..spec import ControllerSpec, NMPCOptions
+from .ocp import OCP, SQP_BUDGET, build_ocp
+from .prediction import N_STATES, PredictionModel, prediction_model
+
+_IPSI = STATES.index("psi_b")
+
+
+@dataclass(frozen=True, eq=False)
+class NMPCDesign(Design):
+    """An NMPC design: the :class:`~.base.Design` fields (K, eigenvalues: the discrete LQR of the
+    linearised prediction model with the same Q, R — the law near hover, z-plane) and
+
+    prediction : PredictionModel
+    A, B : the linearised prediction model (with the integrators), the gain's design model
+    Q, R, P : stage, input and terminal weights (SI, augmented with the integrators)
+    ocp : OCP — the optimal-control problem and its solver
+    options : NMPCOptions — the spec's ``[nmpc]``
+    riccati_residual : float — of the LQR [-]
+    """
+
+    prediction: PredictionModel
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+    ocp: OCP
+    options: NMPCOptions
+    riccati_residual: float
+
+    @property
+    def horizon(self) -> int:
+        return int(self.options.horizon)
+
+    def extras(self) -> dict[str, Any]:
+        o = self.options
+        out = {"prediction_model": self.prediction.description, "solver": o.solver,
+               "qpsol": o.qpsol if o.solver == "sqpmethod" else None,
+               "hessian": "exact" if o.solver == "fatrop" else o.hessian, "horizon": self.horizon,
+               "max_iterations": int(o.max_iterations), "jit": self.ocp.jit, "riccati_residual": self.riccati_residual}
+        if self.ocp.jit_error:
+            out["jit_error"] = self.ocp.jit_error
+        return out
+
+
+@dataclass(frozen=True)
+class _Solve:
+    """One NLP solve: the input [SI] (clipped), whether the solution was used, status, iterations."""
+
+    u: np.ndarray
+    ok: bool
+    status: str
+    iterations: int | None
+    solution: Any
+
+
+@dataclass(init=False, eq=False)
+class NMPCController(Controller):
+    """Nonlinear MPC (see :mod:`mavctl.controllers.nmpc`); ``step(x, reference) -> u`` like every controller.
+
+    design : NMPCDesign — prediction, Q, R, P, horizon are also attributes of the controller
+    warm_start : bool — shift the previous solution (False: cold start every sample)
+    solves, fallbacks : int; last_status : str | None; last_iterations : int | None;
+    last_solve_time : float [s] — since :meth:`reset` (also in ``info``)
+    """
+
+    design: NMPCDesign
+    warm_start: bool = True
+    design_type = NMPCDesign
+
+    prediction = property(lambda self: self.design.prediction, doc="the prediction model")
+    Q = property(lambda self: self.design.Q, doc="stage weight (SI, with the integrators)")
+    R = property(lambda self: self.design.R, doc="input weight (SI)")
+    P = property(lambda self: self.design.P, doc="terminal weight (SI, with the integrators)")
+    horizon = property(lambda self: self.design.horizon, doc="N [samples]")
+
+    def reset(self) -> None:
+        """Clear the integrators, the warm start, the previous input and the solve counters."""
+        super().reset()
+        self._w = self._lam_x = self._lam_g = None
+        self._u_prev = np.zeros(len(self.plant.inputs))
+        self.last_solve_time = math.nan
+        self.solves = self.fallbacks = 0
+        self.last_status: str | None = None
+        self.last_iterations: int | None = None
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {"solves": self.solves, "fallbacks": self.fallbacks, "last_status": self.last_status,
+                "last_iterations": self.last_iterations}
+
+    @property
+    def previous_input(self) -> np.ndarray:
+        return self._u_prev.copy()
+
+    def design_model(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(A, B, dt) the gain was designed on: the linearised prediction model with the integrators
+        (for the default quadratic wrench model: the ZOH plant to round-off)."""
+        return self.design.A, self.design.B, self.dt
+
+    def _parameters(self, x: np.ndarray, reference: np.ndarray | None, xi: np.ndarray, u_prev: np.ndarray):
+        """(error ẽ, the OCP's parameter vector p as a DM) at state ``x`` with integrators ``xi``."""
+        e = self._augmented_error(x, reference, xi)
+        if not np.isfinite(e).all():
+            raise ArgumentError(f"state and reference must be finite, got error {e.tolist()}")
+        x = np.asarray(x, dtype=float)
+        ref = np.zeros(N_STATES) if reference is None else np.array(reference, dtype=float)
+        ref[_IPSI] = x[_IPSI] - e[_IPSI]      # the reference heading nearest the current one (wrapped error)
+        ocp = self.design.ocp
+        xa = np.concatenate([x] + ([xi] if self.integral else []) + ([u_prev] if ocp.rate_limits else []))
+        # only p is converted to a DM: the warm start stays a DM from one solve to the next
+        return e, ca.DM(np.concatenate([xa / ocp.x_scale, ref / ocp.x_scale[:N_STATES]]).tolist())
+
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """Input perturbations [SI] for state perturbation ``x`` (and reference state): one NLP solve."""
+        e, p = self._parameters(x, reference, self._xi, self._u_prev)
+        ocp = self.design.ocp
+        warm = self._w is not None and self.warm_start
+        start = (self._w, self._lam_x, self._lam_g) if warm else None
+        t0 = time.perf_counter()
+        s = self._solve(p, e, start, self._u_prev)
+        self.last_solve_time = time.perf_counter() - t0
+        if s.iterations is not None:
+            self.last_iterations = s.iterations
+        if not s.ok:
+            self._w = self._lam_x = self._lam_g = None
+            self.fallbacks += 1
+        elif self.warm_start:
+            self._w, self._lam_x, self._lam_g = ocp.shift(s.solution["x"], s.solution["lam_x"], s.solution["lam_g"], p)
+        self._u_prev = s.u
+        self.solves += 1
+        self.last_status = s.status
+        self._advance_integrators(e, s.u)
+        return s.u
+
+    def _solve(self, p, e: np.ndarray, start: tuple | None, u_prev: np.ndarray) -> _Solve:
+        """One NLP solve from ``start`` (w, λ_x, λ_g; None: the cold start); no state changes.
+        A failed solve gives the LQR law; the input is clipped to the input (and rate) limits."""
+        ocp = self.design.ocp
+        if start is None:
+            start = (ocp.cold_start(p), ca.DM.zeros(ocp.n_w), ca.DM.zeros(ocp.n_g))
+        status, ok, iterations, sol, u = "exception", False, None, None, None
+        try:
+            sol = ocp.solver.call({"x0": start[0], "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "lbg": ocp.lbg,
+                                   "ubg": ocp.ubg, "lam_x0": start[1], "lam_g0": start[2]})
+            stats = ocp.solver.stats()
+            status = str(stats.get("return_status"))
+            w = sol["x"]
+            u = np.array(w[ocp.u0].nonzeros()) * ocp.u_scale
+            ok = bool(stats.get("success")) or (ocp.solver_name == "sqpmethod" and status in SQP_BUDGET)
+            lim = self.plant.limits
+            slack = 1e-6 * (lim.upper - lim.lower)
+            ok = (ok and math.isfinite(float(ca.sum1(w))) and bool(np.all(u >= lim.lower - slack))
+                  and bool(np.all(u <= lim.upper + slack)))
+            iterations = int(stats.get("iter_count", -1))
+        except RuntimeError as exc:  # a solver plugin raised: treat as a failed solve
+            status = f"exception: {str(exc).strip().splitlines()[-1][:200]}"
+        if not ok:
+            u = -self.K @ e
+        u = self.plant.limits.clip(u)
+        if ocp.rate_limits:
+            step = self.plant.limits.per_beat(self.sample_time)
+            u = np.clip(u, u_prev - step, u_prev + step)
+        return _Solve(u=u, ok=ok, status=status, iterations=iterations, solution=sol)
+
+    def as_iosystem(self) -> control.NonlinearIOSystem:
+        """The law as a discrete python-control ``nlsys`` at dt: inputs the plant's states
+        (:data:`STATES`), outputs the plant's inputs; states the x, y, z integrators (under
+        integral action) and, with rate limits, the previous input (``<input>_previous``).
+        The output solves the OCP from the cold start (no warm start, no reference) on every
+        evaluation: a pure function of the state and input."""
+        k = len(INTEGRATED) if self.integral else 0
+        m = len(self.inputs)
+        carry = self.design.ocp.rate_limits
+
+        def law(s, x):
+            s = np.asarray(s, dtype=float)
+            xi = s[:k] if k else np.zeros(len(INTEGRATED))
+            u_prev = s[k:k + m] if carry else np.zeros(m)
+            e, p = self._parameters(x, None, xi, u_prev)
+            return e, self._solve(p, e, None, u_prev).u
+
+        def update(t, s, x, params=None):
+            e, u = law(s, x)
+            lim = self.plant.limits
+            xi = np.asarray(s[:k], dtype=float)
+            if k and not (np.any(u > lim.upper) or np.any(u < lim.lower)):
+                xi = xi + self.sample_time * e[[STATES.index(i) for i in INTEGRATED]]
+            return np.concatenate([xi] + ([u] if carry else []))
+
+        states = [f"integral_{s}" for s in INTEGRATED][:k] + ([f"{u}_previous" for u in self.inputs] if carry else [])
+        return control.nlsys(update, lambda t, s, x, params=None: law(s, x)[1], inputs=list(STATES),
+                             outputs=list(self.inputs), states=states, dt=self.dt, name=f"{self.name}[law]")
+
+
+def design_nmpc(plant: Plant, spec: ControllerSpec, *, warm_start: bool = True) -> NMPCController:
+    """An NMPC controller on ``plant`` (its vehicle, trim, inputs and limits) from the spec's ``[nmpc]``.
+
+    ``K`` and ``closed_loop_eigenvalues`` are those of the discrete LQR of the linearised
+    prediction model (z-plane) with the same Q, R — the NMPC's law near hover.
+    """
+    if not spec.discrete:
+        raise SpecFileError(f"{spec.path}: time: nmpc works on the discrete plant; got {spec.time!r}")
+    plant.require_stabilizable()
+    pm = prediction_model(plant, spec)
+    Ad, Bd = pm.linearize()
+    integral = bool(spec.integral_action)
+    dt = pm.dt
+    A, B = augment_with_integrators(Ad, Bd, dt) if integral else (Ad, Bd)
+    Q, R = bryson_weights(plant, spec)
+    lq = lqr_gain(A, B, Q, R, dt)
+    ocp = build_ocp(plant, spec.nmpc, pm, Q, R, lq.S, lq.K, spec.path)
+    design = NMPCDesign(name=spec.name, kind="nmpc", plant=plant, spec=spec, dt=dt, K=lq.K,
+                        closed_loop_eigenvalues=lq.eigenvalues, integral=integral, prediction=pm, A=A, B=B,
+                        Q=Q, R=R, P=lq.S, ocp=ocp, options=spec.nmpc, riccati_residual=lq.riccati_residual())
+    return NMPCController(design, warm_start=warm_start)
