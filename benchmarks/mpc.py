@@ -64,6 +64,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import osqp
 
 try:
     import mavctl  # noqa: F401
@@ -71,7 +72,7 @@ except ImportError:  # run from a source checkout without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mavctl.controllers import design  # noqa: E402
-from mavctl.controllers.base import INTEGRATED, bryson_weights, design_matrices  # noqa: E402
+from mavctl.controllers.base import INTEGRATED  # noqa: E402
 from mavctl.controllers.mpc import BOUNDED, MPCController  # noqa: E402
 from mavctl.plant import Plant, build_plant  # noqa: E402
 from mavctl.signals import STATES  # noqa: E402
@@ -157,7 +158,6 @@ def bench_osqp_calls(controller: MPCController, repeats: int = 2000) -> Timing:
     """The floor under :func:`bench_linear_mpc`: the three osqp-python calls of one sample
     (``update(q, l, u)``, ``warm_start(x, y)``, ``solve()``) on the controller's QP, warm-started
     at the optimum so that OSQP stops after one iteration, without the controller around them."""
-    import osqp
 
     qp = controller.qp
     solver = osqp.OSQP()
@@ -198,12 +198,10 @@ def cvxpy_mpc(controller: MPCController):
     """
     import cvxpy as cp
 
-    plant, spec = controller.plant, controller.spec
-    A, B, dt = design_matrices(plant, spec)
-    Q, R = bryson_weights(plant, spec)
-    from mavctl.controllers.lqr import lqr_gain
-    P = lqr_gain(A, B, Q, R, dt).S
-    mpc = spec.mpc
+    plant, d = controller.plant, controller.design
+    A, B, dt = controller.design_model()
+    Q, R, P = d.Q, d.R, d.P
+    mpc = d.options
     N, (nx, m) = mpc.horizon, B.shape
     lim = plant.limits
     sx, su = 1 / np.sqrt(np.diag(Q)), 1 / np.sqrt(np.diag(R))
@@ -239,7 +237,7 @@ def bench_cvxpy(controller: MPCController, steps: int = 300, x0: np.ndarray | No
     per-sample minimum over ``repeats`` measured loops after one warm-up loop."""
     import cvxpy as cp
 
-    plant, mpc = controller.plant, controller.spec.mpc
+    plant, mpc = controller.plant, controller.design.options
     problem, x0_par, u_prev_par, U = cvxpy_mpc(controller)
     Ad, Bd = discrete_plant(plant, controller.dt)
     pos = [STATES.index(s) for s in INTEGRATED]

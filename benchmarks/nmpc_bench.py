@@ -52,7 +52,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 try:
     import mavctl  # noqa: F401
@@ -62,9 +64,12 @@ except ImportError:  # run from a source checkout without installing
 from mavctl.controllers import design  # noqa: E402
 from mavctl.controllers.base import bryson_weights  # noqa: E402
 from mavctl.controllers.lqr import lqr_gain  # noqa: E402
+from mavctl.controllers.nmpc import averaged_wrench, prediction_model, quadratic_wrench  # noqa: E402
 from mavctl.controllers.spec import ControllerSpec, load_spec  # noqa: E402
 from mavctl.dynamics import AveragedDynamics  # noqa: E402
-from mavctl.plant import Plant, build_plant, kinematic_parameters  # noqa: E402
+from mavctl.linear import submatrix  # noqa: E402
+from mavctl.modes import modal_analysis  # noqa: E402
+from mavctl.plant import Plant, build_plant, kinematic_parameters, mixer_matrix  # noqa: E402
 from mavctl.signals import STATES  # noqa: E402
 
 SPECIES: tuple[str, ...] = ("fruit_fly", "hawkmoth", "stalk_eyed_fly", "bumblebee")
@@ -154,7 +159,8 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
                      "p99_wingbeats": float(np.percentile(st, 99) / FRUIT_FLY_WINGBEAT),
                      "fallbacks": int(c.fallbacks), "final_state_max": float(np.abs(x).max())}
     st = np.array(all_steps)
-    return {"controller": s.name, "settings": dataclasses.asdict(s.nmpc), "steps": int(st.size), "fallbacks": int(fallbacks),
+    return {"controller": s.name, "settings": dataclasses.asdict(s.nmpc), "steps": int(st.size),
+            "fallbacks": int(fallbacks),
             "median_s": float(np.median(st)), "p99_s": float(np.percentile(st, 99)), "max_s": float(st.max()),
             "median_wingbeats": float(np.median(st) / FRUIT_FLY_WINGBEAT),
             "p99_wingbeats": float(np.percentile(st, 99) / FRUIT_FLY_WINGBEAT),
@@ -166,10 +172,7 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
 def prediction_accuracy(plant: Plant, spec: str | ControllerSpec = "nmpc", samples: int = 200,
                         seed: int = 0) -> dict[str, Any]:
     """How close the NMPC's prediction models are to the plant's averaged model (the module doc's study)."""
-    import casadi as ca
 
-    from mavctl.controllers.nmpc import averaged_wrench, prediction_model, quadratic_wrench
-    from mavctl.plant import mixer_matrix
 
     s = load_spec(spec)
     v = plant.vehicle
@@ -263,10 +266,7 @@ def replaced_modes(controller) -> dict[int, dict[str, complex]]:
     of that open-loop pair; a pair may end as two real poles.  Returns {mode: {open_z,
     open_s_per_wingbeat, closed_z: [2], closed_s_per_wingbeat: [2]}}, s per wingbeat = λ/n.
     """
-    from scipy.optimize import linear_sum_assignment
 
-    from mavctl.linear import submatrix
-    from mavctl.modes import modal_analysis
 
     pm = controller.prediction
     Ac = pm.continuous_jacobians[0]

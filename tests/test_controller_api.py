@@ -15,7 +15,10 @@ from mavctl.controllers import lqr as lqr_module
 from mavctl.controllers.base import bryson_weights, design_matrices
 from mavctl.controllers.lqr import lqr_gain
 from mavctl.controllers.spec import parse_spec
-from mavctl.errors import ArgumentError, NotStabilizableError
+from mavctl.controllers.mpc import design_mpc
+from mavctl.controllers.nmpc import design_nmpc
+from mavctl.controllers.spec import MPCOptions, NMPCOptions, PoleSpec, Weights, load_spec
+from mavctl.errors import ArgumentError, NotStabilizableError, SpecFileError
 from mavctl.signals import STATES
 
 TIMES = ["continuous", "discrete"]
@@ -170,6 +173,23 @@ def test_mpc_iosystem_output_is_step_with_inactive_constraints(plants):
     np.testing.assert_allclose(u1 / scale, u / scale, atol=1e-4)
     nxt = law.dynamics(0, s0, x)  # integrators advance as step() advances them
     np.testing.assert_allclose(nxt[:3], mpc._xi, rtol=1e-12)
+
+
+# -- typed options and errors ----------------------------------------------------------------
+
+def test_spec_tables_are_typed():
+    s = load_spec("mpc")
+    assert isinstance(s.weights, Weights) and isinstance(s.poles, PoleSpec)
+    assert isinstance(s.mpc, MPCOptions) and isinstance(s.nmpc, NMPCOptions)
+    assert s.mpc.horizon == 20 and s.weights.velocity == 0.1 and s.poles.values is None
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.mpc.horizon = 3
+
+
+@pytest.mark.parametrize("designer", [design_mpc, design_nmpc], ids=["mpc", "nmpc"])
+def test_predictive_designs_refuse_a_continuous_spec_alike(plants, designer):
+    with pytest.raises(SpecFileError, match="discrete plant; got 'continuous'"):
+        designer(plants("fruit_fly"), lqr_spec("continuous"))
 
 
 # -- synthesis errors ------------------------------------------------------------------------

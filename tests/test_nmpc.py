@@ -276,7 +276,26 @@ def test_reset_makes_runs_deterministic(controllers):
     xs2, us2 = _simulate(c, x0, 30)                # _simulate resets first
     assert np.array_equal(us1, us2) and np.array_equal(xs1, xs2)
     c.reset()
-    assert np.all(c._xi == 0) and c.info["solves"] == 0
+    assert np.all(c._xi == 0) and c.info["solves"] == 0 and c.solves == 0 and c.last_status is None
+
+
+def test_iosystem_output_is_the_cold_started_step(controllers):
+    """The NMPC as a python-control nlsys: a pure function whose output is the first
+    (cold-started) step from the same integrators, and whose state update is step's."""
+    c = controllers["fruit_fly"]
+    law = c.as_iosystem()
+    assert law.isdtime() and law.dt == c.dt and law.input_labels == list(STATES)
+    assert law.output_labels == list(c.inputs) and law.nstates == (3 if c.integral else 0)
+    x0 = np.zeros(len(STATES))
+    x0[I_PHI], x0[I_THETA] = 0.05, -0.03
+    s0 = np.zeros(law.nstates)
+    u1, u2 = law.output(0, s0, x0), law.output(0, s0, x0)
+    c.reset()
+    assert np.array_equal(u1, u2) and c.solves == 0
+    u = c.step(x0)
+    np.testing.assert_array_equal(u1, u)
+    np.testing.assert_allclose(law.dynamics(0, s0, x0), c._xi, rtol=1e-15)
+    c.reset()
 
 
 @pytest.mark.slow

@@ -30,7 +30,8 @@ class NMPCDesign(Design):
     linearised prediction model with the same Q, R — the law near hover, z-plane) and
 
     prediction : PredictionModel
-    A, B : the linearised prediction model (with the integrators), the gain's design model
+    A, B : the linearised prediction model (with the integrators) K was designed on; for the
+        default quadratic wrench model the ZOH plant of :meth:`Controller.design_model` to round-off
     Q, R, P : stage, input and terminal weights (SI, augmented with the integrators)
     ocp : OCP — the optimal-control problem and its solver
     options : NMPCOptions — the spec's ``[nmpc]``
@@ -110,11 +111,6 @@ class NMPCController(Controller):
     @property
     def previous_input(self) -> np.ndarray:
         return self._u_prev.copy()
-
-    def design_model(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """(A, B, dt) the gain was designed on: the linearised prediction model with the integrators
-        (for the default quadratic wrench model: the ZOH plant to round-off)."""
-        return self.design.A, self.design.B, self.dt
 
     def _parameters(self, x: np.ndarray, reference: np.ndarray | None, xi: np.ndarray, u_prev: np.ndarray):
         """(error ẽ, the OCP's parameter vector p as a DM) at state ``x`` with integrators ``xi``."""
