@@ -109,7 +109,7 @@ def test_from_gain_with_integrators_has_the_designs_poles(plants, time):
     x = sample_state()
     for _ in range(3):
         np.testing.assert_array_equal(c.step(x), own.step(x))
-    assert "spec" not in c.to_dict() or c.to_dict()["type"] == "from_gain"
+    assert c.to_dict()["type"] == "from_gain" and c.to_dict()["integral_action"]
 
 
 @pytest.mark.parametrize("shape", [(4, 13), (3, 12), (12, 4), (4,)])

@@ -88,7 +88,6 @@ SCHEMA: dict[str, Any] = {
                                         doc="cycle-average nodes of the prediction model"),
         "n_strips": Number(required=False, default=4, integer=True, check=in_range(4, 64)),
         "attitude_bound": Quantity("angle", required=False, default=30 * DEG, check=positive),
-        # added for the NMPC (mavctl/controllers/nmpc.py)
         "wrench_model": String(required=False, default="quadratic", choices=("quadratic", "averaged"),
                                doc="prediction wrench: second-order Taylor expansion of the plant's cycle "
                                    "average about hover, or the cycle average on n_strips x points_per_halfstroke"),
