@@ -155,7 +155,7 @@ class ResolvedDynamics(_WingbeatDynamics):
     averaged over the beat (trapezoidal), for comparison with the averaged model.  Note
     that the hover is a periodic orbit, not a point: a beat started from the all-zero
     state is off it (the orbit starts at a pitch rate of several rad/s);
-    :func:`mavctl.closed_loop.periodic_orbit` finds it.
+    :func:`mavctl.simulators.periodic_orbit` finds it.
 
     Resolution: ``steps_per_beat=18`` with ``BladeElementModel(vehicle, n_strips=4)`` keeps
     the wingbeat-averaged response of the fruit fly within 1% of a 4x finer run (16 strips,

@@ -17,11 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from .closed_loop import Run, noise_scales
+from .closed_loop import Run
 from .plant import Plant
-from .signals import STATES
+from .scales import noise_scales
+from .scenario_kinds import position_error
+from .signals import STATE_INDEX
 
-_I = {s: i for i, s in enumerate(STATES)}
+_ATTITUDE = [STATE_INDEX["phi_b"], STATE_INDEX["theta_b"]]
 
 
 @dataclass(frozen=True)
@@ -61,56 +63,46 @@ class Metrics:
 
 @dataclass(frozen=True)
 class Verdict:
+    """passed : bool; failures : one sentence per failed criterion."""
+
     passed: bool
     failures: tuple[str, ...]
 
 
 def normalised_error(run: Run, plant: Plant) -> np.ndarray:
-    """Per beat, max_i |x̄_i − ref_i| / scale_i on the wingbeat-averaged state (NaN after divergence).
-
-    Under a steady wind (``wind_step``) the vehicle holds position at a new equilibrium —
-    tilted into the wind — so there the reference of every state but the position is the
-    run's final wingbeat-averaged state: settling means reaching that equilibrium.
+    """Per beat, max_i |x̄_i − ref_i| / scale_i on the wingbeat-averaged state (NaN after
+    divergence) [-]; ref is what the scenario settles to (:meth:`Scenario.settle_reference`:
+    the beat-mean reference, but under a steady wind the final equilibrium, tilted into it).
     """
-    scales = noise_scales(plant)
-    ref = 0.5 * (run.reference[:-1] + run.reference[1:])
-    if run.scenario.kind == "wind_step" and np.isfinite(run.x_mean[-1]).all():
-        ref = ref.copy()
-        for i, s in enumerate(STATES):
-            if s not in ("x", "y", "z"):
-                ref[:, i] = run.x_mean[-1, i]
+    scales = noise_scales(plant.vehicle, plant.flap_frequency)
+    ref = run.scenario.settle_reference(0.5 * (run.reference[:-1] + run.reference[1:]), run.x_mean)
     return np.max(np.abs(run.x_mean - ref) / scales, axis=1)
 
 
+def _settling_beats(run: Run, e: np.ndarray) -> float | None:
+    """Beats from the onset after which the normalised error ``e`` stays within tolerance."""
+    onset = run.scenario.onset_beat
+    if run.diverged or not np.all(np.isfinite(e)):
+        return None
+    outside = np.nonzero(e[onset:] > run.scenario.criteria.settle_tolerance)[0]
+    if len(outside) == 0:
+        return 0.0
+    return float(outside[-1] + 1) if outside[-1] + 1 < len(e) - onset else None
+
+
 def compute_metrics(run: Run, plant: Plant) -> Metrics:
+    """The :class:`Metrics` of ``run`` on ``plant`` (its scales, limits and beat)."""
     sc = run.scenario
     valid = np.isfinite(run.x).all(axis=1)
     xv = run.x[valid]
-    att_idx = [_I["phi_b"], _I["theta_b"]]
-    peak_att = float(np.nanmax(np.abs(np.concatenate([xv[:, att_idx].ravel(),
-                                                       run.x_mean[np.isfinite(run.x_mean).all(axis=1)][:, att_idx].ravel()]))))
-    pos_idx = [_I["x"], _I["y"], _I["z"]]
-    pos_err = np.linalg.norm(run.x[:, pos_idx] - run.reference[:, pos_idx], axis=1)
-    onset = sc.onset_beat
-    after = slice(onset + 1, None)
-    peak_pos = float(np.nanmax(pos_err[after])) if sc.kind != "position_step" else float(
-        np.nanmax(np.abs(run.x[after][:, _I[sc.axis]] - run.reference[after][:, _I[sc.axis]])))
+    peak_att = float(np.nanmax(np.abs(np.concatenate([xv[:, _ATTITUDE].ravel(),
+                                                       run.x_mean[np.isfinite(run.x_mean).all(axis=1)][:, _ATTITUDE].ravel()]))))
+    pos_err = position_error(run.x, run.reference)
+    after = slice(sc.onset_beat + 1, None)
+    peak_pos = float(np.nanmax(sc.position_deviation(run.x[after], run.reference[after])))
     e = normalised_error(run, plant)
-    tol = sc.criteria.settle_tolerance
-    settling = None
-    if not run.diverged and np.all(np.isfinite(e)):
-        outside = np.nonzero(e[onset:] > tol)[0]
-        if len(outside) == 0:
-            settling = 0.0
-        elif outside[-1] + 1 < len(e) - onset:
-            settling = float(outside[-1] + 1)
-    overshoot = None
-    if sc.kind in ("position_step", "heading_step"):
-        idx = _I[sc.axis] if sc.kind == "position_step" else _I["psi_b"]
-        target = run.reference[-1, idx]
-        traj = run.x_mean[onset:, idx]
-        traj = traj[np.isfinite(traj)]
-        overshoot = float(max(0.0, np.max(np.sign(target) * (traj - target))) / abs(target)) if len(traj) else None
+    settling = _settling_beats(run, e)
+    overshoot = sc.overshoot(run.x_mean, run.reference)
     limit = np.maximum(np.abs(plant.limits.lower), np.abs(plant.limits.upper))
     u = run.u[np.isfinite(run.u).all(axis=1)]
     uc = run.u_command[np.isfinite(run.u_command).all(axis=1)]
@@ -129,6 +121,7 @@ def compute_metrics(run: Run, plant: Plant) -> Metrics:
 
 
 def verdict(metrics: Metrics, run: Run) -> Verdict:
+    """Pass/fail of ``metrics`` against the criteria of ``run``'s scenario, with the reasons."""
     c = run.scenario.criteria
     fails = []
     if metrics.diverged:
@@ -157,7 +150,7 @@ def fidelity_difference(averaged: Run, resolved: Run, plant: Plant, resolved_bas
     rest (it drifts slowly, e.g. climbs, until integral action takes it out); subtracting
     the baseline compares the responses to the scenario alone.
     """
-    scales = noise_scales(plant)
+    scales = noise_scales(plant.vehicle, plant.flap_frequency)
     ref = 0.5 * (averaged.reference[:-1] + averaged.reference[1:])
     a = (averaged.x_mean - ref) / scales
     r = (resolved.x_mean - ref) / scales

@@ -23,18 +23,21 @@ from __future__ import annotations
 import math
 import warnings
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import control
 import numpy as np
 import scipy.linalg
+from tqdm import tqdm
 
+from .closed_form import flapping_damping
 from .controllers.base import Controller, augment_with_integrators, design_matrices
 from .errors import ArgumentError
 from .linear import hover_matrix
 from .plant import Plant
 from .signals import STATES
+from .vehicle import Vehicle
 
 
 @dataclass(frozen=True)
@@ -53,14 +56,6 @@ class Margins:
         return {"disk_margin": self.disk_margin, "disk_gain_margin": self.disk_gain_margin,
                 "disk_phase_margin_deg": self.disk_phase_margin, "disk_margin_frequency": self.disk_margin_frequency,
                 "loops": self.loops}
-
-    @property
-    def worst_gain_margin(self) -> float:
-        return min(v["gain_margin"] for v in self.loops.values())
-
-    @property
-    def worst_phase_margin(self) -> float:
-        return min(v["phase_margin_deg"] for v in self.loops.values())
 
 
 def _loop_matrices(controller: Controller, plant: Plant | None = None):
@@ -160,42 +155,57 @@ class MonteCarloResult:
                 "worst_factors": self.worst_factors}
 
 
-def _nominal(controller: Controller, plant: Plant) -> dict[str, Any]:
-    v = plant.vehicle
+@dataclass(frozen=True)
+class NominalLoop:
+    """What a Monte Carlo sample perturbs and closes: the nominal parameters and gain.
+
+    J : (6, 6) stability derivatives ∂(X,Y,Z,L,M,N)/∂(u,v,w,p,q,r) [SI]
+    P : (6, m) control derivatives [SI per input unit]
+    vehicle : Vehicle (mass [kg] and inertia [kg·m²] are scaled per sample)
+    K : (m, n) gain; integral : with the three position integrators
+    dt : sample time of a discrete design [s], None for a continuous one
+    """
+
+    J: np.ndarray
+    P: np.ndarray
+    vehicle: Vehicle
+    K: np.ndarray
+    integral: bool
+    dt: float | None
+
+
+def _nominal(controller: Controller, plant: Plant) -> NominalLoop:
     _f, J, _P = plant.model.averaged_jacobians(np.zeros(6), plant.trim_params)
     J = np.array(J)
     if plant.method == "analytical":
-        from .closed_form import flapping_damping
-        J = flapping_damping(v, plant.trim.kinematics).jacobian()
-    return {"J": J, "P": plant.control_derivatives, "mass": v.mass, "inertia": [v.Ixx, v.Iyy, v.Izz, v.Ixz],
-            "vehicle": v, "K": np.asarray(controller.K), "integral": controller.integral,
-            "dt": controller.dt, "beat": plant.dt, "every": controller.spec.sample_wingbeats}
+        J = flapping_damping(plant.vehicle, plant.trim.kinematics).jacobian()
+    return NominalLoop(J=J, P=plant.control_derivatives, vehicle=plant.vehicle, K=np.asarray(controller.K),
+                       integral=controller.integral, dt=controller.dt)
 
 
-def _closed_loop_measure(nom: dict[str, Any], factors: dict[str, np.ndarray]) -> float:
-    from dataclasses import replace
-
-    v = replace(nom["vehicle"], mass=nom["mass"] * factors["mass"],
-                Ixx=nom["inertia"][0] * factors["inertia"][0], Iyy=nom["inertia"][1] * factors["inertia"][1],
-                Izz=nom["inertia"][2] * factors["inertia"][2], Ixz=nom["inertia"][3] * factors["inertia"][3])
+def _closed_loop_measure(nom: NominalLoop, factors: dict[str, np.ndarray]) -> float:
+    n0 = nom.vehicle
+    v = replace(n0, mass=n0.mass * factors["mass"],
+                Ixx=n0.Ixx * factors["inertia"][0], Iyy=n0.Iyy * factors["inertia"][1],
+                Izz=n0.Izz * factors["inertia"][2], Ixz=n0.Ixz * factors["inertia"][3])
     if np.linalg.eigvalsh(v.inertia_matrix).min() <= 0:
         return math.inf
-    J = nom["J"] * factors["J"]
-    P = nom["P"] * factors["P"]
+    J = nom.J * factors["J"]
+    P = nom.P * factors["P"]
     A = hover_matrix(v, J)
     B = np.zeros((len(STATES), P.shape[1]))
     B[0:3] = P[0:3] / v.mass
     B[3:6] = np.linalg.solve(v.inertia_matrix, P[3:6])
     n, m = B.shape
-    dt = nom["dt"]
+    dt = nom.dt
     if dt is None:
         Acl, Bcl = A, B
     else:
         M = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
         Acl, Bcl = M[:n, :n], M[:n, n:]
-    if nom["integral"]:
+    if nom.integral:
         Acl, Bcl = augment_with_integrators(Acl, Bcl, dt)
-    ev = np.linalg.eigvals(Acl - Bcl @ nom["K"])
+    ev = np.linalg.eigvals(Acl - Bcl @ nom.K)
     return float(np.max(np.abs(ev))) if dt is not None else float(np.max(ev.real))
 
 
@@ -204,15 +214,17 @@ def _batch(args):
     return [_closed_loop_measure(nom, f) for f in batch]
 
 
-def draw_factors(nom: dict[str, Any], samples: int, spread: float, seed: int) -> list[dict[str, np.ndarray]]:
+def draw_factors(nom: NominalLoop, samples: int, spread: float, seed: int) -> list[dict[str, np.ndarray]]:
+    """Per sample, factors uniform in [1 − spread, 1 + spread] on mass, the four inertia
+    entries and every nonzero stability (J) and control (P) derivative; seeded."""
     rng = np.random.default_rng(seed)
     out = []
-    mask_J = nom["J"] != 0
-    mask_P = np.abs(nom["P"]) > 1e-12 * np.abs(nom["P"]).max()
+    mask_J = nom.J != 0
+    mask_P = np.abs(nom.P) > 1e-12 * np.abs(nom.P).max()
     for _ in range(samples):
         u = lambda shape: rng.uniform(1 - spread, 1 + spread, shape)  # noqa: E731
-        out.append({"mass": float(u(())), "inertia": u(4), "J": np.where(mask_J, u(nom["J"].shape), 1.0),
-                    "P": np.where(mask_P, u(nom["P"].shape), 1.0)})
+        out.append({"mass": float(u(())), "inertia": u(4), "J": np.where(mask_J, u(nom.J.shape), 1.0),
+                    "P": np.where(mask_P, u(nom.P.shape), 1.0)})
     return out
 
 
@@ -240,7 +252,6 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
     batches = [factors[i:i + batch_size] for i in range(0, samples, batch_size)]
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=samples, desc=f"Monte Carlo {plant.vehicle.name}/{controller.name}", unit="sample")
     values: list[float] = []
     if scheduler is not None:
@@ -271,13 +282,13 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
     if bar:
         bar.close()
     vals = np.array(values)
-    discrete = nom["dt"] is not None
+    discrete = nom.dt is not None
     stable = vals < 1.0 if discrete else vals < 0.0
     worst = int(np.argmax(vals))
     wf = factors[worst]
     return MonteCarloResult(samples=samples, fraction_stable=float(np.mean(stable)), worst=float(vals[worst]),
                             worst_factors={"mass": wf["mass"], "inertia": wf["inertia"].tolist(),
-                                           "stability_derivatives": wf["J"][nom["J"] != 0].tolist(),
+                                           "stability_derivatives": wf["J"][nom.J != 0].tolist(),
                                            "control_derivatives_max_deviation":
                                                float(np.max(np.abs(wf["P"] - 1.0)))},
                             spread=spread, seed=seed, measure="spectral radius" if discrete else "max real part",

@@ -11,13 +11,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+from tqdm import tqdm
+
 from .closed_loop import FIDELITIES, Run, SimulationOptions, simulate
-from .controllers import Controller, design_for
+from .controllers.base import Controller
 from .errors import ArgumentError
 from .metrics import Metrics, compute_metrics, fidelity_difference, verdict
 from .plant import Plant, build_plant
 from .robustness import Margins, MonteCarloResult, loop_margins, monte_carlo
-from .scenarios import Scaled, Scenario, load_scenarios
+from .scenarios import Scenario, load_scenarios
 
 
 @dataclass(frozen=True)
@@ -47,9 +49,6 @@ class Verification:
     @property
     def passed(self) -> bool:
         return all(r.passed for r in self.runs)
-
-    def table(self) -> dict[tuple[str, str], bool]:
-        return {(r.scenario, r.fidelity): r.passed for r in self.runs}
 
     def to_dict(self) -> dict[str, Any]:
         return {"plant": self.plant, "controller": self.controller, "passed": self.passed,
@@ -88,7 +87,6 @@ def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
     jobs = [(s, f) for s in scenarios for f in fidelities]
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=len(jobs), desc=f"verify {plant.vehicle.name}/{controller.name}", unit="run")
     for scenario, fidelity in jobs:
         run = simulate(controller, scenario, fidelity, options=options)
@@ -106,7 +104,7 @@ def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
         a, r = by_key.get((scenario.name, "averaged")), by_key.get((scenario.name, "resolved"))
         if a is not None and r is not None:
             if scenario.beats not in baselines:
-                hover = Scenario(name="hover", kind="initial", beats=scenario.beats, state="u", amplitude=Scaled(0.0))
+                hover = Scenario(name="hover", beats=scenario.beats)   # the undisturbed hover
                 baselines[scenario.beats] = simulate(controller, hover, "resolved", options=options)
             base = baselines[scenario.beats]
             verdicts = {f: next(x.passed for x in runs if x.scenario == scenario.name and x.fidelity == f)
@@ -125,7 +123,3 @@ def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
     return Verification(plant=plant.vehicle.name, controller=controller.name, runs=runs,
                         fidelity_comparison=comparison, margins=mar, monte_carlo=mc, options=options)
 
-
-def verify_spec(vehicle, spec, **kwargs) -> Verification:
-    """Design the spec's controller on the vehicle and verify it (see :func:`verify`)."""
-    return verify(design_for(vehicle, spec), **kwargs)

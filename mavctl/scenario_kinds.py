@@ -1,0 +1,351 @@
+"""The closed-loop scenario kinds: one small class each, on a common base.
+
+A scenario owns what it does to a run — its initial state, its reference (command)
+signal, its wind signal — and the parts of the metrics that depend on it (the settling
+reference, the position deviation, the overshoot).  :class:`Scenario` itself is the
+undisturbed hover.  Kinds (the ``kind`` key of a scenario file):
+
+- :class:`InitialScenario` ``initial``: an initial perturbation of one state;
+- :class:`ModeScenario` ``mode``: an initial perturbation along a natural mode of the
+  design plant (the paper's number 1–6; real part of the eigenvector, scaled so the
+  mode's attitude angle — or, for the heave mode, w/U — equals ``amplitude``);
+- :class:`PositionStepScenario` ``position_step``: a step of the position command;
+- :class:`HeadingStepScenario` ``heading_step``: a step of the heading command;
+- :class:`WindStepScenario` ``wind_step``: a wind that steps on at ``start_beat``;
+- :class:`GustScenario` ``gust``: a 1-cosine gust of peak ``speed`` along ``direction``;
+- :class:`TurbulenceScenario` ``turbulence``: Dryden-form turbulence (:mod:`mavctl.turbulence`),
+  frozen over each wingbeat (sampled at the beat's start), which holds while τ spans
+  several beats.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import ArgumentError
+from .linear import submatrix
+from .modes import modal_analysis
+from .plant import Plant
+from .scales import DEG, state_scales
+from .signals import STATES, STATE_INDEX
+from .turbulence import dryden_turbulence
+from .vehicle import Vehicle
+
+_POSITION = [STATE_INDEX["x"], STATE_INDEX["y"], STATE_INDEX["z"]]
+
+
+def position_error(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(K,) distance of the position in states ``x`` (K, 12) from that of ``reference`` [m]."""
+    return np.linalg.norm(x[:, _POSITION] - reference[:, _POSITION], axis=1)
+
+
+@dataclass(frozen=True)
+class Scaled:
+    """A value in SI or relative to the vehicle: ``unit`` "SI", "U" (speeds) or "R" (lengths)."""
+
+    value: float
+    unit: str = "SI"
+
+    def si(self, vehicle: Vehicle) -> float:
+        """The value in SI units (× U [m/s] or × R [m] if relative)."""
+        if self.unit == "U":
+            return self.value * vehicle.mean_flapping_speed
+        if self.unit == "R":
+            return self.value * vehicle.wing_length
+        return self.value
+
+
+@dataclass(frozen=True)
+class Criteria:
+    """Pass/fail criteria of a run.
+
+    attitude_limit : float — |φ_b|, |θ_b| must stay below [rad] (default 30°)
+    settle_wingbeats : float | None — settled within this many wingbeats of the disturbance
+        onset (None: not required, e.g. for turbulence)
+    settle_tolerance : float — the normalised error (see :mod:`mavctl.metrics`) counts as
+        settled below this [-]
+    max_saturation_fraction : float — largest share of beats with any input saturated [-]
+    input_excess : float — the commanded input may exceed its limit by at most this share
+        of the limit [-] (0: never saturate)
+    """
+
+    attitude_limit: float = 30 * DEG
+    settle_wingbeats: float | None = 200.0
+    settle_tolerance: float = 0.1
+    max_saturation_fraction: float = 0.25
+    input_excess: float = 1.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """The undisturbed hover for ``beats`` wingbeats; the base of every scenario kind.
+
+    name : str; beats : int — run length [wingbeats]; description : str; criteria : Criteria
+    """
+
+    #: the ``kind`` of a scenario file
+    kind: ClassVar[str] = "hover"
+    #: keys a file entry of this kind must give, and keys it may give (else the defaults)
+    needs: ClassVar[tuple[str, ...]] = ()
+    takes: ClassVar[tuple[str, ...]] = ()
+    #: whether settling is a criterion unless the file says otherwise
+    settles_by_default: ClassVar[bool] = True
+
+    name: str
+    beats: int
+    description: str = ""
+    criteria: Criteria = field(default_factory=Criteria)
+
+    @classmethod
+    def from_table(cls, common: dict[str, Any], values: dict[str, Any]) -> "Scenario":
+        """Build from the validated keys of a file entry (``values``: the kind's own keys)."""
+        return cls(**common, **{k: values[k] for k in (*cls.needs, *cls.takes) if values.get(k) is not None})
+
+    @property
+    def onset_beat(self) -> int:
+        """When the disturbance begins (0 for initial conditions) [wingbeats]."""
+        return 0
+
+    # -- what the scenario does -----------------------------------------------------------
+    def initial_state(self, plant: Plant) -> np.ndarray:
+        """(12,) the initial state perturbation (SI)."""
+        return np.zeros(len(STATES))
+
+    def reference(self, vehicle: Vehicle, beat: int) -> np.ndarray:
+        """(12,) the reference state at a beat (zero but for position/heading commands)."""
+        return np.zeros(len(STATES))
+
+    def wind(self, vehicle: Vehicle) -> np.ndarray:
+        """(beats, 3) world-frame wind velocity at each beat [m/s]; seeded."""
+        return np.zeros((self.beats, 3))
+
+    # -- its part of the metrics ----------------------------------------------------------
+    def settle_reference(self, reference: np.ndarray, x_mean: np.ndarray) -> np.ndarray:
+        """(K, 12) what the wingbeat-averaged state ``x_mean`` (K, 12) settles to, given the
+        beat-mean ``reference`` (K, 12)."""
+        return reference
+
+    def position_deviation(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """(K+1,) the deviation from the commanded position that the peak-deviation metric
+        counts, at each beat start [m]: the distance."""
+        return position_error(x, reference)
+
+    def overshoot(self, x_mean: np.ndarray, reference: np.ndarray) -> float | None:
+        """Overshoot beyond a command ÷ the command [-]; None where there is no command."""
+        return None
+
+
+@dataclass(frozen=True, kw_only=True)
+class InitialScenario(Scenario):
+    """An initial perturbation of one state.  state : name in STATES; amplitude : Scaled (SI of that state)."""
+
+    kind: ClassVar[str] = "initial"
+    needs: ClassVar[tuple[str, ...]] = ("state", "amplitude")
+
+    state: str
+    amplitude: Scaled
+
+    def initial_state(self, plant: Plant) -> np.ndarray:
+        x0 = np.zeros(len(STATES))
+        x0[STATE_INDEX[self.state]] = self.amplitude.si(plant.vehicle)
+        return x0
+
+
+def mode_perturbation(plant: Plant, number: int, amplitude: float) -> np.ndarray:
+    """Real part of mode ``number``'s eigenvector of the design plant's A, with its attitude
+    angle (θ_b for 1–2, φ_b for 4–6) [rad] — or w/U [-] for the heave mode 3 — equal to
+    ``amplitude``."""
+    sub = "longitudinal" if number <= 3 else "lateral"
+    for m in modal_analysis(submatrix(plant.A, sub), sub, plant.vehicle):
+        if m.number == number:
+            break
+    else:
+        raise ArgumentError(f"{plant.vehicle.name}: the design plant has no mode numbered {number}")
+    x0 = np.zeros(len(STATES))
+    scale = state_scales(plant.vehicle, plant.flap_frequency)
+    for s, z in m.eigenvector.items():
+        x0[STATE_INDEX[s]] = z.real * scale[STATE_INDEX[s]]
+    key = "w" if number == 3 else ("theta_b" if number <= 3 else "phi_b")
+    ref = x0[STATE_INDEX[key]] / (scale[STATE_INDEX["w"]] if key == "w" else 1.0)
+    return x0 * (amplitude / ref) if ref != 0 else x0
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModeScenario(Scenario):
+    """An initial perturbation along natural mode ``mode`` (1–6) of the design plant;
+    amplitude : Scaled — its attitude angle [rad] (w/U [-] for mode 3)."""
+
+    kind: ClassVar[str] = "mode"
+    needs: ClassVar[tuple[str, ...]] = ("mode", "amplitude")
+
+    mode: int
+    amplitude: Scaled
+
+    def initial_state(self, plant: Plant) -> np.ndarray:
+        return mode_perturbation(plant, self.mode, self.amplitude.si(plant.vehicle))
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Disturbance(Scenario):
+    """A disturbance or command that begins at ``start_beat`` [wingbeats]."""
+
+    start_beat: int = 10
+
+    @property
+    def onset_beat(self) -> int:
+        return self.start_beat
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Command(_Disturbance):
+    """A step of one reference state at ``start_beat``."""
+
+    def _target(self, vehicle: Vehicle) -> tuple[int, float]:
+        """(state index, commanded value [SI])."""
+        raise NotImplementedError
+
+    def reference(self, vehicle: Vehicle, beat: int) -> np.ndarray:
+        ref = np.zeros(len(STATES))
+        if beat >= self.start_beat:
+            i, value = self._target(vehicle)
+            ref[i] = value
+        return ref
+
+    def _tracked(self) -> int:
+        raise NotImplementedError
+
+    def overshoot(self, x_mean: np.ndarray, reference: np.ndarray) -> float | None:
+        idx = self._tracked()
+        target = reference[-1, idx]
+        traj = x_mean[self.onset_beat:, idx]
+        traj = traj[np.isfinite(traj)]
+        return float(max(0.0, np.max(np.sign(target) * (traj - target))) / abs(target)) if len(traj) else None
+
+
+@dataclass(frozen=True, kw_only=True)
+class PositionStepScenario(_Command):
+    """A step of the position command: axis "x", "y" or "z"; distance : Scaled [m]."""
+
+    kind: ClassVar[str] = "position_step"
+    needs: ClassVar[tuple[str, ...]] = ("axis", "distance")
+    takes: ClassVar[tuple[str, ...]] = ("start_beat",)
+
+    axis: str
+    distance: Scaled
+
+    def _tracked(self) -> int:
+        return STATE_INDEX[self.axis]
+
+    def _target(self, vehicle: Vehicle) -> tuple[int, float]:
+        return STATE_INDEX[self.axis], self.distance.si(vehicle)
+
+    def position_deviation(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """(K+1,) |error| along the step's axis only [m]."""
+        i = STATE_INDEX[self.axis]
+        return np.abs(x[:, i] - reference[:, i])
+
+
+@dataclass(frozen=True, kw_only=True)
+class HeadingStepScenario(_Command):
+    """A step of the heading command; amplitude : Scaled [rad]."""
+
+    kind: ClassVar[str] = "heading_step"
+    needs: ClassVar[tuple[str, ...]] = ("amplitude",)
+    takes: ClassVar[tuple[str, ...]] = ("start_beat",)
+
+    amplitude: Scaled
+
+    def _tracked(self) -> int:
+        return STATE_INDEX["psi_b"]
+
+    def _target(self, vehicle: Vehicle) -> tuple[int, float]:
+        return STATE_INDEX["psi_b"], self.amplitude.si(vehicle)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Wind(_Disturbance):
+    """A wind of speed ``speed`` (Scaled [m/s]) along the world ``direction`` (normalised here)."""
+
+    speed: Scaled
+    direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+
+    def _unit_direction(self) -> np.ndarray:
+        d = np.asarray(self.direction, float)
+        return d / np.linalg.norm(d)
+
+
+@dataclass(frozen=True, kw_only=True)
+class WindStepScenario(_Wind):
+    """A steady wind from ``start_beat`` on.  The vehicle holds position at a new
+    equilibrium, tilted into the wind: settling means reaching it (see :meth:`settle_reference`)."""
+
+    kind: ClassVar[str] = "wind_step"
+    needs: ClassVar[tuple[str, ...]] = ("speed",)
+    takes: ClassVar[tuple[str, ...]] = ("direction", "start_beat")
+
+    def wind(self, vehicle: Vehicle) -> np.ndarray:
+        out = np.zeros((self.beats, 3))
+        out[np.arange(self.beats) >= self.start_beat] = self.speed.si(vehicle) * self._unit_direction()
+        return out
+
+    def settle_reference(self, reference: np.ndarray, x_mean: np.ndarray) -> np.ndarray:
+        """The reference of every state but the position is the run's final wingbeat-averaged state."""
+        if not np.isfinite(x_mean[-1]).all():
+            return reference
+        ref = reference.copy()
+        for i, s in enumerate(STATES):
+            if s not in ("x", "y", "z"):
+                ref[:, i] = x_mean[-1, i]
+        return ref
+
+
+@dataclass(frozen=True, kw_only=True)
+class GustScenario(_Wind):
+    """A 1-cosine gust of peak ``speed`` from ``start_beat``, lasting ``duration_beats`` [wingbeats]."""
+
+    kind: ClassVar[str] = "gust"
+    needs: ClassVar[tuple[str, ...]] = ("speed",)
+    takes: ClassVar[tuple[str, ...]] = ("direction", "start_beat", "duration_beats")
+
+    duration_beats: float = 20.0
+
+    def wind(self, vehicle: Vehicle) -> np.ndarray:
+        t = (np.arange(self.beats) - self.start_beat) / self.duration_beats
+        shape = np.where((t >= 0) & (t <= 1), 0.5 * (1 - np.cos(2 * np.pi * t)), 0.0)
+        return shape[:, None] * self.speed.si(vehicle) * self._unit_direction()[None, :]
+
+
+@dataclass(frozen=True, kw_only=True)
+class TurbulenceScenario(_Wind):
+    """Dryden-form turbulence of intensity ``speed`` (the std of each component) and
+    correlation time ``correlation_beats`` [wingbeats] from ``start_beat``; seeded by ``seed``.
+    The along-wind component lies along ``direction``, the cross components orthogonal to it."""
+
+    kind: ClassVar[str] = "turbulence"
+    needs: ClassVar[tuple[str, ...]] = ("speed",)
+    takes: ClassVar[tuple[str, ...]] = ("direction", "start_beat", "correlation_beats", "seed")
+    settles_by_default: ClassVar[bool] = False
+
+    correlation_beats: float = 20.0
+    seed: int = 0
+
+    def wind(self, vehicle: Vehicle) -> np.ndarray:
+        series = dryden_turbulence(self.beats, self.speed.si(vehicle), self.correlation_beats, self.seed)
+        e1 = self._unit_direction()
+        helper = np.array([0.0, 0.0, 1.0]) if abs(e1[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        e2 = np.cross(helper, e1)
+        e2 /= np.linalg.norm(e2)
+        e3 = np.cross(e1, e2)
+        out = series[:, :1] * e1 + series[:, 1:2] * e2 + series[:, 2:3] * e3
+        out[np.arange(self.beats) < self.start_beat] = 0.0
+        return out
+
+
+#: the scenario classes by file ``kind``, in the order the file schema lists them
+SCENARIO_KINDS: dict[str, type[Scenario]] = {c.kind: c for c in (
+    InitialScenario, ModeScenario, PositionStepScenario, HeadingStepScenario, WindStepScenario, GustScenario,
+    TurbulenceScenario)}
+KINDS: tuple[str, ...] = tuple(SCENARIO_KINDS)

@@ -1,0 +1,159 @@
+"""One-beat maps of the closed-loop fidelities, and the resolved model's periodic hover orbit.
+
+Each simulator maps the beat-start state perturbation x [12], the input held over the beat
+u [m] (perturbation of the trim kinematics) and the world-frame wind w [3, m/s] onto
+(x at the next beat start, the state averaged over the beat):
+
+1. :class:`LinearStepper` — the linear plant, exact zero-order hold over the beat, wind
+   entering through the airspeed derivatives;
+2. :class:`AveragedStepper` — the nonlinear 6-DOF model with the cycle-averaged
+   blade-element wrench;
+3. :class:`ResolvedStepper` — the nonlinear 6-DOF model with the wingbeat-resolved
+   (time-periodic) wrench, measured against its periodic hover orbit
+   (:func:`periodic_orbit`).
+
+:func:`stepper` builds one and keeps it with the plant (``plant.simulation_cache``) for
+the plant's lifetime.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable, Union
+
+import numpy as np
+import scipy.linalg
+
+from . import dynamics as dyn
+from .errors import ArgumentError
+from .plant import Plant, kinematic_parameters
+from .signals import FIDELITIES, STATES
+
+#: cycle-average nodes per half-stroke of the averaged fidelity (see BladeElementModel)
+AVERAGED_POINTS_PER_HALFSTROKE = 12
+
+#: the dynamic states of the periodic orbit: u v w p q r phi_b theta_b (psi_b and the
+#: position drift freely)
+ORBIT_STATES = 8
+
+
+class LinearStepper:
+    """Exact zero-order hold of (A, B) over one beat, and the beat mean (1/dt) ∫ x ds."""
+
+    def __init__(self, plant: Plant):
+        A, B = plant.A, plant.B
+        n, m = B.shape
+        E = np.zeros((n, 3))
+        E[0:6] = -A[0:6, 0:3]  # aerodynamics sees ν − wind (zero attitude at trim)
+        G = np.hstack([B, E])
+        dt = plant.dt
+        M = scipy.linalg.expm(np.block([[A, G], [np.zeros((G.shape[1], n + G.shape[1]))]]) * dt)
+        self.Ad, self.Gd = M[:n, :n], M[:n, n:]
+        # mean over the beat: (1/dt) ∫0^dt x(s) ds = Ψ x0 + Γ g, from one larger expm
+        N = np.zeros((2 * n + G.shape[1], 2 * n + G.shape[1]))
+        N[:n, n:2 * n] = np.eye(n) / dt
+        N[n:2 * n, n:2 * n] = A
+        N[n:2 * n, 2 * n:] = G
+        Mm = scipy.linalg.expm(N * dt)
+        self.Psi, self.Gamma = Mm[:n, n:2 * n], Mm[:n, 2 * n:]
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = np.concatenate([u, wind])
+        return self.Ad @ x + self.Gd @ g, self.Psi @ x + self.Gamma @ g
+
+
+class AveragedStepper:
+    """One beat of the cycle-averaged nonlinear model; the beat mean is the trapezoid of the ends."""
+
+    def __init__(self, plant: Plant):
+        model = replace(plant.model, points_per_halfstroke=AVERAGED_POINTS_PER_HALFSTROKE)
+        self.f = dyn.AveragedDynamics(model).beat
+        self.plant = plant
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        params = kinematic_parameters(self.plant.trim_params, self.plant.inputs, u)
+        x_next = np.array(self.f(x, params, wind)).ravel()
+        return x_next, 0.5 * (x + x_next)
+
+
+def periodic_orbit(beat: Callable, params: np.ndarray, tol: float = 1e-13, max_iterations: int = 30) -> np.ndarray:
+    """The hover's periodic orbit of the wingbeat-resolved model at phase 0 [12].
+
+    The state x* (velocities, rates, attitude; position and heading zero) that one beat
+    maps back onto itself: Newton's method on x* = F(x*) with a finite-difference
+    Jacobian of the one-beat map ``beat(x, params, wind) -> (x_next, x_mean)``.  The orbit
+    is unstable open loop; it is the reference the resolved fidelity starts from and
+    measures perturbations against.
+
+    params : kinematic parameters of the blade-element model (usually the trim's)
+    tol : largest residual |F(x*) − x*| accepted (SI units of each state)
+    """
+    idx = list(range(ORBIT_STATES))
+    x = np.zeros(len(STATES))
+    wind = np.zeros(3)
+
+    def residual(z):
+        xx = np.zeros(len(STATES))
+        xx[idx] = z
+        return np.array(beat(xx, params, wind)[0]).ravel()[idx] - z
+
+    z = x[idx]
+    for _ in range(max_iterations):
+        r = residual(z)
+        if np.max(np.abs(r)) < tol:
+            break
+        h = 1e-7
+        J = np.empty((len(idx), len(idx)))
+        for j in range(len(idx)):
+            dz = np.zeros(len(idx))
+            dz[j] = h
+            J[:, j] = (residual(z + dz) - residual(z - dz)) / (2 * h)
+        z = z - np.linalg.solve(J, r)
+    x[idx] = z
+    return x
+
+
+class ResolvedStepper:
+    """One beat of the resolved model.  The state it takes and returns is the beat-start
+    state minus the *ripple* of the hover's periodic orbit — the orbit's phase-0 state
+    minus its wingbeat mean — so a vehicle on the orbit reads as its mean motion and the
+    controller is not fed the intra-beat oscillation (e.g. the pitch-rate swing)."""
+
+    def __init__(self, plant: Plant, steps: int | None = None):
+        d = dyn.ResolvedDynamics(plant.model) if steps is None else dyn.ResolvedDynamics(plant.model, steps_per_beat=steps)
+        self.f = d.beat
+        self.plant = plant
+        self.orbit = periodic_orbit(self.f, plant.trim_params)
+        mean = np.array(self.f(self.orbit, plant.trim_params, np.zeros(3))[1]).ravel()
+        self.ripple = np.zeros(len(STATES))
+        self.ripple[:ORBIT_STATES] = self.orbit[:ORBIT_STATES] - mean[:ORBIT_STATES]
+        #: mean motion of the orbit (e.g. a slow climb where the averaged trim is not exact)
+        self.orbit_mean = mean
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        params = kinematic_parameters(self.plant.trim_params, self.plant.inputs, u)
+        x_next, x_mean = self.f(x + self.ripple, params, wind)
+        return np.array(x_next).ravel() - self.ripple, np.array(x_mean).ravel()
+
+
+Stepper = Union[LinearStepper, AveragedStepper, ResolvedStepper]
+
+
+def stepper(plant: Plant, fidelity: str, resolved_steps_per_beat: int | None = None) -> Stepper:
+    """The one-beat map of ``fidelity`` (one of :data:`mavctl.signals.FIDELITIES`) for
+    ``plant``, built once and kept with the plant for its lifetime.
+
+    resolved_steps_per_beat : RK4 steps per beat of the resolved model (None: its default)
+    """
+    if fidelity not in FIDELITIES:
+        raise ArgumentError(f"fidelity {fidelity!r} is not known (allowed: {', '.join(FIDELITIES)})")
+    key = (fidelity, resolved_steps_per_beat)
+    cache = plant.simulation_cache
+    if key not in cache:
+        if fidelity == "linear":
+            cache[key] = LinearStepper(plant)
+        elif fidelity == "averaged":
+            cache[key] = AveragedStepper(plant)
+        else:
+            cache[key] = ResolvedStepper(plant, resolved_steps_per_beat)
+    return cache[key]

@@ -1,0 +1,128 @@
+"""`mavctl verify` and :func:`mavctl.verify.verify`: the default controllers pass the default
+step and gust scenarios, the open-loop vehicle fails them; the CLI's JSON, a user's
+scenario file and bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mavctl.closed_loop import open_loop
+from mavctl.verify import verify
+
+from closed_loop_support import assert_saturation_respected, controllers, default_scenarios  # noqa: F401
+from conftest import SPECIES, run_cli
+
+STEPS_AND_GUSTS = ("step_x", "step_y", "step_z", "step_heading", "gust_head_on", "gust_side", "gust_vertical")
+MODES_AND_GUSTS = ("mode2_pitch_oscillation", "mode5_roll_oscillation", "gust_head_on", "gust_side", "gust_vertical")
+GUST = '[[scenario]]\nname = "g"\nkind = "gust"\nspeed = { value = 0.1, unit = "U" }\nbeats = 100\n'
+
+
+# -- the default controllers pass, the open loop fails -----------------------------------------
+
+def _pass_cases():
+    for species in SPECIES:
+        for spec, fidelities in (("lqr", ("linear", "averaged", "resolved")),
+                                 ("pole_placement", ("linear", "averaged")),
+                                 ("mpc", ("linear", "averaged")), ("nmpc", ("linear", "averaged"))):
+            for fidelity in fidelities:
+                marks = [pytest.mark.slow] if fidelity != "linear" else []
+                yield pytest.param(species, spec, fidelity, marks=marks, id=f"{species}-{spec}-{fidelity}")
+
+
+@pytest.mark.parametrize("species, spec, fidelity", list(_pass_cases()))
+def test_default_controllers_pass_steps_and_gusts(controllers, default_scenarios, species, spec, fidelity):
+    c = controllers(species, spec)
+    result = verify(c, [default_scenarios[n] for n in STEPS_AND_GUSTS], [fidelity], margins=False)
+    assert [r.scenario for r in result.runs] == list(STEPS_AND_GUSTS)
+    failures = {r.scenario: r.failures for r in result.runs if not r.passed}
+    assert result.passed and not failures, failures
+    for r in result.runs:
+        assert not r.metrics.diverged and r.metrics.settling_beats is not None
+        assert_saturation_respected(r.run, c.plant)
+
+
+@pytest.mark.parametrize("fidelity", ["linear", pytest.param("averaged", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("species", SPECIES)
+def test_open_loop_fails_mode_and_gust_scenarios(plants, default_scenarios, species, fidelity):
+    p = plants(species)
+    ol = open_loop(p)
+    assert np.all(ol.K == 0)
+    assert np.abs(ol.closed_loop_eigenvalues).max() > 1   # unstable modes (2 and 5)
+    result = verify(ol, [default_scenarios[n] for n in MODES_AND_GUSTS], [fidelity], margins=False)
+    for r in result.runs:
+        assert not r.passed, f"{r.scenario} passed open loop"
+        u = r.run.u[np.isfinite(r.run.u).all(axis=1)]
+        assert len(u) and np.all(u == 0)
+    for r in result.runs[:2]:  # an initial 5° along an unstable mode grows
+        assert r.metrics.diverged or r.metrics.peak_attitude > math.radians(10)
+
+
+# -- mavctl verify ------------------------------------------------------------------------------------
+
+def test_verify_cli_json(default_scenarios):
+    proc = run_cli("verify", "hawkmoth", "lqr", "--fidelity", "linear", "--no-margins", "--json")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["passed"] is True and data["margins"] is None
+    assert [r["scenario"] for r in data["runs"]] == list(default_scenarios)
+    for r in data["runs"]:
+        assert {"scenario", "fidelity", "passed", "metrics"} <= set(r)
+        assert r["fidelity"] == "linear" and r["passed"] is True
+        assert r["metrics"]["diverged"] is False and r["metrics"]["peak_attitude"] < math.radians(30)
+
+
+def test_verify_cli_runs_a_users_scenario_file(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text("""
+[[scenario]]
+name = "my_gust"
+kind = "gust"
+speed = { value = 0.05, unit = "U" }
+direction = [0, 0, -1]
+beats = 200
+
+[[scenario]]
+name = "impatient_step"
+kind = "position_step"
+axis = "y"
+distance = { value = 0.5, unit = "R" }
+beats = 200
+[scenario.criteria]
+settle_wingbeats = 1
+""")
+    proc = run_cli("verify", "hawkmoth", "lqr", "--fidelity", "linear", "--no-margins", "--json",
+                   "--scenarios", str(path))
+    assert proc.returncode == 1, proc.stderr
+    data = json.loads(proc.stdout)
+    runs = {r["scenario"]: r for r in data["runs"]}
+    assert list(runs) == ["my_gust", "impatient_step"]
+    assert runs["my_gust"]["passed"] is True
+    assert runs["impatient_step"]["passed"] is False
+    assert any("settled after" in f for f in runs["impatient_step"]["failures"])
+    assert data["passed"] is False
+
+
+@pytest.mark.parametrize("case", ["fidelity", "scenario_file", "missing_file"])
+def test_verify_cli_bad_input(tmp_path, case):
+    args = ["verify", "hawkmoth", "lqr", "--no-margins", "--json"]
+    path = tmp_path / "bad.toml"
+    if case == "fidelity":
+        args += ["--fidelity", "linear,exact"]
+        needle = "exact"
+    elif case == "scenario_file":
+        path.write_text(GUST.replace('"gust"', '"storm"'))
+        args += ["--scenarios", str(path)]
+        needle = "storm"
+    else:
+        args += ["--scenarios", str(path)]
+        needle = str(path)
+    proc = run_cli(*args)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert needle in lines[0]
+    assert proc.stdout == ""
