@@ -32,9 +32,8 @@ Recorded run (this script, default options; e as defined under "Metric")::
     4  20    5.32e-03  2.15e-03  5.99e-03  5.99e-03  5.83e-03
     6  18    8.25e-03  3.30e-03  6.88e-03  8.25e-03  6.68e-03
 
-and, in the same run, 2399 wingbeats per CPU-second for the CasADi ``beat`` at
-(4, 18) against 38 for the numpy loop (63x), on one core of the development machine:
-the ≥ 1000 wingbeats/s target holds with the existing ``ResolvedDynamics`` code.
+The speed measured in the same run (CasADi ``beat`` against the numpy loop) is in the
+README's speed section.
 
 Why:
 
@@ -118,7 +117,10 @@ except ImportError:  # run from a source checkout without installing
 
 from mavctl import blade_element as be  # noqa: E402
 from mavctl import dynamics as dyn  # noqa: E402
-from mavctl.signals import STATES  # noqa: E402
+from mavctl.plant import kinematic_parameters  # noqa: E402
+from mavctl.scales import DEG  # noqa: E402
+from mavctl.signals import INPUTS, STATE_INDEX  # noqa: E402
+from mavctl.simulators import ORBIT_STATES, periodic_orbit  # noqa: E402
 from mavctl.trim import trim  # noqa: E402
 from mavctl.vehicle import load_vehicle  # noqa: E402
 
@@ -127,20 +129,12 @@ DOCUMENTED = (4, 18)
 TOLERANCE = 0.01
 REFINEMENT = 4
 GROUPS = {"velocity": slice(0, 3), "rates": slice(3, 6), "attitude": slice(6, 9)}
-ORBIT_STATES = 8  # u v w p q r phi_b theta_b
-DEG = math.pi / 180.0
 
 
-def control_params(trim_params: np.ndarray, stroke_amplitude=0.0, stroke_amplitude_differential=0.0,
-                   stroke_offset=0.0, split_cycle_differential=0.0) -> np.ndarray:
+def control_params(trim_params: np.ndarray, **inputs: float) -> np.ndarray:
     """The parameter vector :data:`mavctl.blade_element.PARAMETERS` for the §5 inputs about trim."""
-    p = np.array(trim_params, dtype=float)
-    names = be.PARAMETERS
-    for side, s in (("left", +1), ("right", -1)):
-        p[names.index(f"{side}_stroke_amplitude")] += stroke_amplitude + s * stroke_amplitude_differential
-        p[names.index(f"{side}_stroke_offset")] += stroke_offset
-        p[names.index(f"{side}_split_cycle")] += s * split_cycle_differential
-    return p
+    return kinematic_parameters(np.asarray(trim_params, dtype=float), INPUTS,
+                                np.array([inputs.get(name, 0.0) for name in INPUTS]))
 
 
 SCENARIOS = {
@@ -175,20 +169,9 @@ class Resolution:
     def orbit(self) -> np.ndarray:
         """State at t̂ = 0 of the periodic hover at trim (Newton, finite-difference Jacobian)."""
         if self._orbit is None:
-            n = ORBIT_STATES
-            delta = np.array([1e-6] * 3 + [1e-4] * 3 + [1e-6] * 2)
-            x = np.zeros(dyn.N_STATES)
-            for _ in range(30):
-                r = self.step(x, self.params)[0][:n] - x[:n]
-                if np.max(np.abs(r)) < 1e-13:
-                    break
-                J = np.empty((n, n))
-                for j in range(n):
-                    d = np.zeros(dyn.N_STATES)
-                    d[j] = delta[j]
-                    J[:, j] = (self.step(x + d, self.params)[0][:n] - self.step(x - d, self.params)[0][:n]) / (2 * delta[j])
-                x[:n] -= np.linalg.solve(J - np.eye(n), r)
-            else:
+            x = periodic_orbit(self.beat, self.params)
+            r = self.step(x, self.params)[0][:ORBIT_STATES] - x[:ORBIT_STATES]
+            if np.max(np.abs(r)) >= 1e-13:
                 raise RuntimeError(f"periodic hover orbit not found at S={self.n_strips}, M={self.steps_per_beat}")
             self._orbit = x
         return self._orbit
@@ -198,7 +181,7 @@ class Resolution:
         spec = SCENARIOS[name]
         x = self.orbit.copy()
         for state, value in spec["state"].items():
-            x[STATES.index(state)] += value
+            x[STATE_INDEX[state]] += value
         params = control_params(self.params, **spec["inputs"])
         means = []
         for _ in range(n_beats):
@@ -364,7 +347,8 @@ def main(argv=None) -> int:
     reference = NumpyResolved(res.model, M)
     x0 = res.orbit.copy()
     x0 += np.array([0.01, -0.02, 0.015, 0.5, -0.8, 0.3, 0.02, -0.03, 0.01, 0.0, 0.0, 0.0])
-    params = control_params(res.params, 0.5 * DEG, 0.3 * DEG, -0.4 * DEG, 0.003)
+    params = control_params(res.params, stroke_amplitude=0.5 * DEG, stroke_amplitude_differential=0.3 * DEG,
+                            stroke_offset=-0.4 * DEG, split_cycle_differential=0.003)
     wind = np.array([0.1, -0.05, 0.02])
     xc, mc = res.step(x0, params, wind)
     xn, mn = reference.beat(x0, params, wind)

@@ -1,6 +1,6 @@
 """The closed-loop simulator: determinism, saturation and delay, the physics of each fidelity
 (the linear fidelity is the exact zero-order hold of (A, B); wind acts only through the
-airspeed; the averaged nonlinear model agrees with the blade-element linearisation to
+airspeed; the averaged nonlinear model agrees with the blade-element linearization to
 first order; the periodic orbit is a fixed point of the resolved beat map), and any
 duck-typed control law runs."""
 
@@ -167,7 +167,7 @@ def test_wind_enters_the_averaged_model_through_the_airspeed(plants, state, dire
 
 
 @pytest.mark.parametrize("state", ["u", "v", "w", "p", "q", "r", "phi_b", "theta_b"])
-def test_averaged_model_linearises_to_the_blade_element_plant(plants, state):
+def test_averaged_model_linearizes_to_the_blade_element_plant(plants, state):
     """Over 5 beats from a small perturbation, averaged − linear(blade-element A) is second
     order: halving the perturbation quarters it."""
     p = plants("fruit_fly")

@@ -2,7 +2,7 @@
 
 Rigid-body mechanics (gravity, conservation of angular momentum, Euler-angle rates), wind
 acting only through the airspeed, the hover trim as an equilibrium of (a) and a periodic
-orbit of (b), the beat-average of (b) being (a), the linearisation of (a) being the
+orbit of (b), the beat-average of (b) being (a), the linearization of (a) being the
 eq. (27) hover matrix, and convergence in strips, time steps and phase quadrature.
 Resolutions are always passed explicitly.
 """
@@ -19,14 +19,15 @@ from mavctl import dynamics as dyn
 from mavctl import kinematics as kin
 from mavctl import linear
 from mavctl import trim as tr
-from mavctl.signals import STATES
+from mavctl.scales import state_scales
+from mavctl.signals import STATE_INDEX as I
+from mavctl.simulators import ORBIT_STATES, periodic_orbit
 from mavctl.vehicle import load_vehicle
 
-I = {s: k for k, s in enumerate(STATES)}
 NO_WIND = np.zeros(3)
 AVERAGED_STEPS = 4      # RK4 steps per beat of model (a)
 RESOLVED_STEPS = 40     # RK4 steps per beat of model (b)
-DYNAMIC = list(range(8))  # u v w p q r phi_b theta_b: the states the vector field depends on
+DYNAMIC = list(range(ORBIT_STATES))  # u v w p q r phi_b theta_b: the states the vector field depends on
 
 
 class Fly:
@@ -41,7 +42,7 @@ class Fly:
         self.resolved = dyn.ResolvedDynamics(self.model, steps_per_beat=RESOLVED_STEPS)
         self.U, self.n = v.mean_flapping_speed, v.flap_frequency
         # scales of the 8 dynamic states: U, U, U, n, n, n, 1, 1
-        self.scale = np.array([self.U] * 3 + [self.n] * 3 + [1.0, 1.0])
+        self.scale = state_scales(v)[DYNAMIC]
 
     def perturbed_state(self):
         x = np.zeros(12)
@@ -92,9 +93,9 @@ def rigid(x, wrench, vehicle):
     return np.array(dyn.rigid_body_rhs(list(x), list(wrench), vehicle), dtype=float)
 
 
-# -- linearisation and equilibrium --------------------------------------------------------
+# -- linearization and equilibrium --------------------------------------------------------
 
-def test_linearised_averaged_model_is_the_hover_matrix(fly):
+def test_linearized_averaged_model_is_the_hover_matrix(fly):
     """∂ẋ/∂x of model (a) at trim is eq. (27) built from the strip model's own Jacobian."""
     H = linear.hover_matrix(fly.vehicle, fly.model.stability_jacobian(fly.trim.kinematics))
     A = fly.averaged.linearize(fly.params)
@@ -133,29 +134,23 @@ def test_untrimmed_hover_climbs_or_sinks_by_the_lift_excess(fly):
 
 @pytest.fixture(scope="module")
 def orbit(fly):
-    """The periodic orbit of model (b) at trim: x0 with beat(x0) = x0 in the 8 dynamic states.
+    """The periodic orbit of model (b) at trim (:func:`mavctl.simulators.periodic_orbit`):
+    x0 with beat(x0) = x0 in the 8 dynamic states, and there the Jacobian of the beat map
+    (the monodromy matrix) by central differences."""
+    x0 = periodic_orbit(fly.resolved.beat, fly.params)
 
-    Newton's method on the beat map, its Jacobian (the monodromy matrix) by central differences.
-    """
     def F(z):
-        x = np.zeros(12)
+        x = x0.copy()
         x[DYNAMIC] = z
-        return resolved_beat(fly, x)[0][DYNAMIC] - z
+        return resolved_beat(fly, x)[0][DYNAMIC]
 
-    z = np.zeros(8)
-    for _ in range(8):
-        r = F(z)
-        if np.max(np.abs(r / fly.scale)) < 1e-14:
-            break
-        D = np.zeros((8, 8))
-        for j in range(8):
-            e = np.zeros(8)
-            e[j] = 1e-6 * fly.scale[j]
-            D[:, j] = (F(z + e) - F(z - e)) / (2 * e[j])
-        z = z - np.linalg.solve(D, r)
-    x0 = np.zeros(12)
-    x0[DYNAMIC] = z
-    return {"x0": x0, "residual": F(z), "monodromy": D + np.eye(8)}
+    z = x0[DYNAMIC]
+    M = np.zeros((len(DYNAMIC), len(DYNAMIC)))
+    for j in range(len(DYNAMIC)):
+        e = np.zeros(len(DYNAMIC))
+        e[j] = 1e-6 * fly.scale[j]
+        M[:, j] = (F(z + e) - F(z - e)) / (2 * e[j])
+    return {"x0": x0, "residual": F(z) - z, "monodromy": M}
 
 
 def test_hover_trim_is_a_periodic_orbit_of_the_resolved_model(fly, orbit):
