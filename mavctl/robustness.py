@@ -41,21 +41,43 @@ from .vehicle import Vehicle
 
 
 @dataclass(frozen=True)
+class LoopMargins:
+    """Margins of one input's loop, broken with the others closed.
+
+    gain_margin : largest factor on the input that keeps the loop stable (inf if none) [-]
+    gain_reduction_margin : smallest such factor [-]
+    phase_margin_deg : smallest phase e^{±jφ} on the input that destabilises it [deg]
+    """
+
+    gain_margin: float
+    gain_reduction_margin: float
+    phase_margin_deg: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {"gain_margin": self.gain_margin, "gain_reduction_margin": self.gain_reduction_margin,
+                "phase_margin_deg": self.phase_margin_deg}
+
+    def __getitem__(self, key: str) -> float:
+        """Transitional: ``loop["gain_margin"]`` as cli/report read it until they read attributes."""
+        return getattr(self, key)
+
+
+@dataclass(frozen=True)
 class Margins:
-    """disk_margin [-], disk_gain_margin (factor), disk_phase_margin [deg] and the frequency
-    of the smallest disk margin [rad/s]; per input: gain_margin (largest factor kept stable,
-    inf if none), gain_reduction_margin (smallest factor kept stable), phase_margin_deg."""
+    """disk_margin [-], disk_gain_margin (factor) [-], disk_phase_margin [deg] and the
+    frequency of the smallest disk margin [rad/s]; ``loops``: per input name, its
+    :class:`LoopMargins`."""
 
     disk_margin: float
     disk_gain_margin: float
     disk_phase_margin: float
-    loops: dict[str, dict[str, float]]
+    loops: dict[str, LoopMargins]
     disk_margin_frequency: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         return {"disk_margin": self.disk_margin, "disk_gain_margin": self.disk_gain_margin,
                 "disk_phase_margin_deg": self.disk_phase_margin, "disk_margin_frequency": self.disk_margin_frequency,
-                "loops": self.loops}
+                "loops": {name: loop.to_dict() for name, loop in self.loops.items()}}
 
 
 def _loop_matrices(controller: Controller, plant: Plant | None = None):
@@ -127,13 +149,39 @@ def loop_margins(controller: Controller, plant: Plant | None = None) -> Margins:
             rot = lambda phi: ok(np.exp(1j * sign * math.radians(phi)))  # noqa: E731
             if not rot(180.0):
                 phase = min(phase, _bisect(rot, 0.0, 180.0))
-        loops[name] = {"gain_margin": upper, "gain_reduction_margin": lower,
-                       "phase_margin_deg": phase}
+        loops[name] = LoopMargins(gain_margin=upper, gain_reduction_margin=lower, phase_margin_deg=phase)
     return Margins(disk_margin=dm, disk_gain_margin=dgm, disk_phase_margin=dpm, loops=loops,
                    disk_margin_frequency=w_dm)
 
 
 # -- Monte Carlo ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SampleFactors:
+    """One Monte Carlo sample: factors [-] on the mass, the inertia entries (Ixx, Iyy, Izz,
+    Ixz), the stability derivatives J (6, 6) and the control derivatives P (6, m)."""
+
+    mass: float
+    inertia: np.ndarray
+    J: np.ndarray
+    P: np.ndarray
+
+
+@dataclass(frozen=True)
+class WorstFactors:
+    """The factors [-] of the worst sample: mass, inertia (Ixx, Iyy, Izz, Ixz), the nonzero
+    stability derivatives (row-major order of J), and the largest |factor − 1| of the
+    control derivatives."""
+
+    mass: float
+    inertia: list[float]
+    stability_derivatives: list[float]
+    control_derivatives_max_deviation: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mass": self.mass, "inertia": self.inertia, "stability_derivatives": self.stability_derivatives,
+                "control_derivatives_max_deviation": self.control_derivatives_max_deviation}
+
 
 @dataclass(frozen=True)
 class MonteCarloResult:
@@ -143,7 +191,7 @@ class MonteCarloResult:
     samples: int
     fraction_stable: float
     worst: float
-    worst_factors: dict[str, Any]
+    worst_factors: WorstFactors
     spread: float
     seed: int
     measure: str
@@ -152,7 +200,7 @@ class MonteCarloResult:
     def to_dict(self) -> dict[str, Any]:
         return {"samples": self.samples, "fraction_stable": self.fraction_stable, "worst": self.worst,
                 "measure": self.measure, "spread": self.spread, "seed": self.seed,
-                "worst_factors": self.worst_factors}
+                "worst_factors": self.worst_factors.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -183,15 +231,15 @@ def _nominal(controller: Controller, plant: Plant) -> NominalLoop:
                        integral=controller.integral, dt=controller.dt)
 
 
-def _closed_loop_measure(nom: NominalLoop, factors: dict[str, np.ndarray]) -> float:
-    n0 = nom.vehicle
-    v = replace(n0, mass=n0.mass * factors["mass"],
-                Ixx=n0.Ixx * factors["inertia"][0], Iyy=n0.Iyy * factors["inertia"][1],
-                Izz=n0.Izz * factors["inertia"][2], Ixz=n0.Ixz * factors["inertia"][3])
+def _closed_loop_measure(nom: NominalLoop, factors: SampleFactors) -> float:
+    """Spectral radius (discrete) or largest real part (continuous) of one sample's loop."""
+    n0, f = nom.vehicle, factors
+    v = replace(n0, mass=n0.mass * f.mass, Ixx=n0.Ixx * f.inertia[0], Iyy=n0.Iyy * f.inertia[1],
+                Izz=n0.Izz * f.inertia[2], Ixz=n0.Ixz * f.inertia[3])
     if np.linalg.eigvalsh(v.inertia_matrix).min() <= 0:
         return math.inf
-    J = nom.J * factors["J"]
-    P = nom.P * factors["P"]
+    J = nom.J * f.J
+    P = nom.P * f.P
     A = hover_matrix(v, J)
     B = np.zeros((len(STATES), P.shape[1]))
     B[0:3] = P[0:3] / v.mass
@@ -214,7 +262,7 @@ def _batch(args):
     return [_closed_loop_measure(nom, f) for f in batch]
 
 
-def draw_factors(nom: NominalLoop, samples: int, spread: float, seed: int) -> list[dict[str, np.ndarray]]:
+def draw_factors(nom: NominalLoop, samples: int, spread: float, seed: int) -> list[SampleFactors]:
     """Per sample, factors uniform in [1 − spread, 1 + spread] on mass, the four inertia
     entries and every nonzero stability (J) and control (P) derivative; seeded."""
     rng = np.random.default_rng(seed)
@@ -223,36 +271,14 @@ def draw_factors(nom: NominalLoop, samples: int, spread: float, seed: int) -> li
     mask_P = np.abs(nom.P) > 1e-12 * np.abs(nom.P).max()
     for _ in range(samples):
         u = lambda shape: rng.uniform(1 - spread, 1 + spread, shape)  # noqa: E731
-        out.append({"mass": float(u(())), "inertia": u(4), "J": np.where(mask_J, u(nom.J.shape), 1.0),
-                    "P": np.where(mask_P, u(nom.P.shape), 1.0)})
+        out.append(SampleFactors(mass=float(u(())), inertia=u(4), J=np.where(mask_J, u(nom.J.shape), 1.0),
+                                 P=np.where(mask_P, u(nom.P.shape), 1.0)))
     return out
 
 
-def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int = 500, spread: float = 0.2,
-                seed: int = 0, workers: int | None = None, scheduler: str | None = None,
-                progress: bool = False, batch_size: int = 50) -> MonteCarloResult:
-    """Fraction of ±``spread`` parameter perturbations that the nominal gain keeps stable.
-
-    Parameters
-    ----------
-    controller : Controller
-    plant : Plant, optional — the plant whose parameters are perturbed (default the design plant)
-    samples, spread, seed : campaign size, relative half-width, random seed
-    workers : processes of the local pool (None: os.cpu_count(); 0 or 1: run in this process)
-    scheduler : address of a Dask scheduler (e.g. "tcp://10.0.0.5:8786"): run the campaign there
-    progress : show a tqdm progress bar
-    """
-    if samples < 1:
-        raise ArgumentError(f"samples must be >= 1, got {samples}")
-    if not 0 <= spread < 1:
-        raise ArgumentError(f"spread must be in [0, 1), got {spread}")
-    plant = controller.plant if plant is None else plant
-    nom = _nominal(controller, plant)
-    factors = draw_factors(nom, samples, spread, seed)
-    batches = [factors[i:i + batch_size] for i in range(0, samples, batch_size)]
-    bar = None
-    if progress:
-        bar = tqdm(total=samples, desc=f"Monte Carlo {plant.vehicle.name}/{controller.name}", unit="sample")
+def _evaluate(nom: NominalLoop, batches: list[list[SampleFactors]], workers: int | None, scheduler: str | None,
+              bar) -> list[float]:
+    """The measure of every sample, in order: on a Dask cluster, a local pool, or here."""
     values: list[float] = []
     if scheduler is not None:
         try:
@@ -279,17 +305,44 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
                 values += res
                 if bar:
                     bar.update(len(res))
+    return values
+
+
+def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int = 500, spread: float = 0.2,
+                seed: int = 0, workers: int | None = None, scheduler: str | None = None,
+                progress: bool = False, batch_size: int = 50) -> MonteCarloResult:
+    """Fraction of ±``spread`` parameter perturbations that the nominal gain keeps stable.
+
+    Parameters
+    ----------
+    controller : Controller
+    plant : Plant, optional — the plant whose parameters are perturbed (default the design plant)
+    samples, spread, seed : campaign size, relative half-width, random seed
+    workers : processes of the local pool (None: os.cpu_count(); 0 or 1: run in this process)
+    scheduler : address of a Dask scheduler (e.g. "tcp://10.0.0.5:8786"): run the campaign there
+    progress : show a tqdm progress bar
+    """
+    if samples < 1:
+        raise ArgumentError(f"samples must be >= 1, got {samples}")
+    if not 0 <= spread < 1:
+        raise ArgumentError(f"spread must be in [0, 1), got {spread}")
+    plant = controller.plant if plant is None else plant
+    nom = _nominal(controller, plant)
+    factors = draw_factors(nom, samples, spread, seed)
+    batches = [factors[i:i + batch_size] for i in range(0, samples, batch_size)]
+    bar = tqdm(total=samples, desc=f"Monte Carlo {plant.vehicle.name}/{controller.name}",
+               unit="sample") if progress else None
+    vals = np.array(_evaluate(nom, batches, workers, scheduler, bar))
     if bar:
         bar.close()
-    vals = np.array(values)
     discrete = nom.dt is not None
     stable = vals < 1.0 if discrete else vals < 0.0
     worst = int(np.argmax(vals))
     wf = factors[worst]
     return MonteCarloResult(samples=samples, fraction_stable=float(np.mean(stable)), worst=float(vals[worst]),
-                            worst_factors={"mass": wf["mass"], "inertia": wf["inertia"].tolist(),
-                                           "stability_derivatives": wf["J"][nom.J != 0].tolist(),
-                                           "control_derivatives_max_deviation":
-                                               float(np.max(np.abs(wf["P"] - 1.0)))},
+                            worst_factors=WorstFactors(
+                                mass=wf.mass, inertia=wf.inertia.tolist(),
+                                stability_derivatives=wf.J[nom.J != 0].tolist(),
+                                control_derivatives_max_deviation=float(np.max(np.abs(wf.P - 1.0)))),
                             spread=spread, seed=seed, measure="spectral radius" if discrete else "max real part",
                             values=vals)

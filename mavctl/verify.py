@@ -37,11 +37,42 @@ class RunResult:
 
 
 @dataclass(frozen=True)
+class FidelityComparison:
+    """The averaged against the wingbeat-resolved run of one scenario.
+
+    scenario : its name
+    difference : max scaled difference of the wingbeat-averaged responses ÷ the largest
+        scaled averaged response, the resolved model's undisturbed hover subtracted [-]
+    difference_raw : the same without subtracting that baseline [-]
+    averaged_passed, resolved_passed : the two verdicts
+    """
+
+    scenario: str
+    difference: float
+    difference_raw: float
+    averaged_passed: bool
+    resolved_passed: bool
+
+    @property
+    def agree(self) -> bool:
+        return self.averaged_passed == self.resolved_passed
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "difference": self.difference, "difference_raw": self.difference_raw,
+                "verdicts": {"averaged": self.averaged_passed, "resolved": self.resolved_passed},
+                "agree": self.agree}
+
+    def __getitem__(self, key: str) -> Any:
+        """Transitional: ``comparison["difference"]`` as cli/report read it until they read attributes."""
+        return getattr(self, key)
+
+
+@dataclass(frozen=True)
 class Verification:
     plant: str
     controller: str
     runs: list[RunResult]
-    fidelity_comparison: list[dict[str, Any]]
+    fidelity_comparison: list[FidelityComparison]
     margins: Margins | None
     monte_carlo: MonteCarloResult | None
     options: SimulationOptions
@@ -52,11 +83,53 @@ class Verification:
 
     def to_dict(self) -> dict[str, Any]:
         return {"plant": self.plant, "controller": self.controller, "passed": self.passed,
-                "runs": [r.to_dict() for r in self.runs], "fidelity_comparison": self.fidelity_comparison,
+                "runs": [r.to_dict() for r in self.runs], "fidelity_comparison": [c.to_dict() for c in self.fidelity_comparison],
                 "margins": None if self.margins is None else self.margins.to_dict(),
                 "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
                 "options": {"input_delay": self.options.input_delay, "sensor_noise": self.options.sensor_noise,
                             "seed": self.options.seed}}
+
+
+def _run_all(controller: Controller, scenarios: Sequence[Scenario], fidelities: Sequence[str],
+             options: SimulationOptions, progress: bool) -> list[RunResult]:
+    """Every scenario at every fidelity, with its metrics and verdict."""
+    plant = controller.plant
+    jobs = [(s, f) for s in scenarios for f in fidelities]
+    bar = tqdm(total=len(jobs), desc=f"verify {plant.vehicle.name}/{controller.name}", unit="run") if progress else None
+    runs: list[RunResult] = []
+    for scenario, fidelity in jobs:
+        run = simulate(controller, scenario, fidelity, options=options)
+        m = compute_metrics(run, plant)
+        v = verdict(m, run)
+        runs.append(RunResult(scenario.name, fidelity, v.passed, v.failures, m, run))
+        if bar:
+            bar.update(1)
+    if bar:
+        bar.close()
+    return runs
+
+
+def _compare_fidelities(controller: Controller, scenarios: Sequence[Scenario], runs: list[RunResult],
+                        options: SimulationOptions) -> list[FidelityComparison]:
+    """For each scenario run at both nonlinear fidelities, the difference of the responses
+    (against the resolved model's undisturbed closed-loop hover of the same length)."""
+    by_key = {(r.scenario, r.fidelity): r for r in runs}
+    baselines: dict[int, Run] = {}
+    out = []
+    for scenario in scenarios:
+        a, r = by_key.get((scenario.name, "averaged")), by_key.get((scenario.name, "resolved"))
+        if a is None or r is None:
+            continue
+        if scenario.beats not in baselines:
+            hover = Scenario(name="hover", beats=scenario.beats)   # the undisturbed hover
+            baselines[scenario.beats] = simulate(controller, hover, "resolved", options=options)
+        plant = controller.plant
+        out.append(FidelityComparison(
+            scenario=scenario.name,
+            difference=fidelity_difference(a.run, r.run, plant, resolved_baseline=baselines[scenario.beats]),
+            difference_raw=fidelity_difference(a.run, r.run, plant), averaged_passed=a.passed,
+            resolved_passed=r.passed))
+    return out
 
 
 def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
@@ -82,37 +155,8 @@ def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
     if bad or not fidelities:
         raise ArgumentError(f"fidelity {bad[0] if bad else '(none)'!r} is not known (allowed: {', '.join(FIDELITIES)})")
     plant = controller.plant
-    runs: list[RunResult] = []
-    by_key: dict[tuple[str, str], Run] = {}
-    jobs = [(s, f) for s in scenarios for f in fidelities]
-    bar = None
-    if progress:
-        bar = tqdm(total=len(jobs), desc=f"verify {plant.vehicle.name}/{controller.name}", unit="run")
-    for scenario, fidelity in jobs:
-        run = simulate(controller, scenario, fidelity, options=options)
-        m = compute_metrics(run, plant)
-        v = verdict(m, run)
-        runs.append(RunResult(scenario.name, fidelity, v.passed, v.failures, m, run))
-        by_key[(scenario.name, fidelity)] = run
-        if bar:
-            bar.update(1)
-    if bar:
-        bar.close()
-    comparison = []
-    baselines: dict[int, Run] = {}
-    for scenario in scenarios:
-        a, r = by_key.get((scenario.name, "averaged")), by_key.get((scenario.name, "resolved"))
-        if a is not None and r is not None:
-            if scenario.beats not in baselines:
-                hover = Scenario(name="hover", beats=scenario.beats)   # the undisturbed hover
-                baselines[scenario.beats] = simulate(controller, hover, "resolved", options=options)
-            base = baselines[scenario.beats]
-            verdicts = {f: next(x.passed for x in runs if x.scenario == scenario.name and x.fidelity == f)
-                        for f in ("averaged", "resolved")}
-            comparison.append({"scenario": scenario.name,
-                               "difference": fidelity_difference(a, r, plant, resolved_baseline=base),
-                               "difference_raw": fidelity_difference(a, r, plant),
-                               "verdicts": verdicts, "agree": verdicts["averaged"] == verdicts["resolved"]})
+    runs = _run_all(controller, scenarios, fidelities, options, progress)
+    comparison = _compare_fidelities(controller, scenarios, runs, options)
     mar = loop_margins(controller) if margins else None
     mc = None
     if monte_carlo_samples:

@@ -71,7 +71,7 @@ def test_loop_at_a_time_margins_are_stability_boundaries(controllers, margins, s
 
     for j, name in enumerate(c.inputs):
         loop = m.loops[name]
-        gm, gr, pm = loop["gain_margin"], loop["gain_reduction_margin"], loop["phase_margin_deg"]
+        gm, gr, pm = loop.gain_margin, loop.gain_reduction_margin, loop.phase_margin_deg
         assert gm > 1 and 0 <= gr < 1 and pm > 0
         if math.isfinite(gm):
             assert rho(j, 0.99 * gm) < 1 < rho(j, 1.01 * gm), name
@@ -103,9 +103,9 @@ def test_disk_margin_is_conservative(controllers, margins, species, spec):
     # the margin is the minimum over a (refined) frequency grid: allow its resolution
     slack = 1e-4
     for name, loop in m.loops.items():
-        assert loop["gain_margin"] >= hi * (1 - slack), name
-        assert loop["gain_reduction_margin"] <= lo * (1 + slack), name
-        assert loop["phase_margin_deg"] >= phase * (1 - slack), name
+        assert loop.gain_margin >= hi * (1 - slack), name
+        assert loop.gain_reduction_margin <= lo * (1 + slack), name
+        assert loop.phase_margin_deg >= phase * (1 - slack), name
     A, B = design_plant(c.plant, True, c.integral)
     m_in = len(c.inputs)
     for f in (0.98 * hi, 1.02 * lo, np.exp(0.98j * math.radians(phase)), np.exp(-0.98j * math.radians(phase))):
@@ -154,7 +154,7 @@ def test_monte_carlo_large_spread(controllers):
     assert r.fraction_stable == pytest.approx(np.mean(r.values < 1.0), abs=1e-12)
     assert r.fraction_stable < 1.0                    # ±90 % on every parameter breaks some samples
     assert r.worst == r.values.max() and r.worst > 1.0
-    f = r.worst_factors
+    f = r.worst_factors.to_dict()          # as in the JSON output
     assert set(f) >= {"mass", "inertia", "stability_derivatives", "control_derivatives_max_deviation"}
     assert 1 - s <= f["mass"] <= 1 + s
     assert len(f["inertia"]) == 4 and all(1 - s <= x <= 1 + s for x in f["inertia"])
