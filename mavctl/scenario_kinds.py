@@ -101,7 +101,8 @@ class Scenario:
 
     @classmethod
     def from_table(cls, common: dict[str, Any], values: dict[str, Any]) -> "Scenario":
-        """Build from the validated keys of a file entry (``values``: the kind's own keys)."""
+        """Build from a validated file entry: ``common`` (name, beats, description, criteria)
+        and ``values``, every validated key, of which the kind takes its ``needs`` and ``takes``."""
         return cls(**common, **{k: values[k] for k in (*cls.needs, *cls.takes) if values.get(k) is not None})
 
     @property
@@ -203,22 +204,23 @@ class _Disturbance(Scenario):
 class _Command(_Disturbance):
     """A step of one reference state at ``start_beat``."""
 
-    def _target(self, vehicle: Vehicle) -> tuple[int, float]:
-        """(state index, commanded value [SI])."""
+    @property
+    def tracked(self) -> str:
+        """The commanded state (a name in STATES)."""
+        raise NotImplementedError
+
+    def command(self, vehicle: Vehicle) -> float:
+        """The commanded value of :attr:`tracked` from ``start_beat`` on [SI]."""
         raise NotImplementedError
 
     def reference(self, vehicle: Vehicle, beat: int) -> np.ndarray:
         ref = np.zeros(len(STATES))
         if beat >= self.start_beat:
-            i, value = self._target(vehicle)
-            ref[i] = value
+            ref[STATE_INDEX[self.tracked]] = self.command(vehicle)
         return ref
 
-    def _tracked(self) -> int:
-        raise NotImplementedError
-
     def overshoot(self, x_mean: np.ndarray, reference: np.ndarray) -> float | None:
-        idx = self._tracked()
+        idx = STATE_INDEX[self.tracked]
         target = reference[-1, idx]
         traj = x_mean[self.onset_beat:, idx]
         traj = traj[np.isfinite(traj)]
@@ -236,11 +238,12 @@ class PositionStepScenario(_Command):
     axis: str
     distance: Scaled
 
-    def _tracked(self) -> int:
-        return STATE_INDEX[self.axis]
+    @property
+    def tracked(self) -> str:
+        return self.axis
 
-    def _target(self, vehicle: Vehicle) -> tuple[int, float]:
-        return STATE_INDEX[self.axis], self.distance.si(vehicle)
+    def command(self, vehicle: Vehicle) -> float:
+        return self.distance.si(vehicle)
 
     def position_deviation(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """(K+1,) |error| along the step's axis only [m]."""
@@ -258,11 +261,12 @@ class HeadingStepScenario(_Command):
 
     amplitude: Scaled
 
-    def _tracked(self) -> int:
-        return STATE_INDEX["psi_b"]
+    @property
+    def tracked(self) -> str:
+        return "psi_b"
 
-    def _target(self, vehicle: Vehicle) -> tuple[int, float]:
-        return STATE_INDEX["psi_b"], self.amplitude.si(vehicle)
+    def command(self, vehicle: Vehicle) -> float:
+        return self.amplitude.si(vehicle)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from mavctl.errors import SpecFileError
-from mavctl.scenarios import GustScenario, Scaled, TurbulenceScenario, dryden_turbulence, load_scenarios
+from mavctl.scenarios import (KINDS, SCENARIO_KINDS, GustScenario, Scaled, Scenario, TurbulenceScenario,
+                              dryden_turbulence, load_scenarios)
 from mavctl.signals import STATE_INDEX as I
 from mavctl.vehicle import load_vehicle
 
@@ -134,6 +135,7 @@ STEP = ('[[scenario]]\nname = "late"\nkind = "position_step"\naxis = "x"\ndistan
         'start_beat = 500\nbeats = 300\n')
 BAD_SCENARIOS["step_start_after_end"] = (STEP, ["'late'.start_beat", "500", "300"])
 
+
 @pytest.mark.parametrize("case", list(BAD_SCENARIOS))
 def test_bad_scenario_file(tmp_path, case):
     text, needles = BAD_SCENARIOS[case]
@@ -145,3 +147,15 @@ def test_bad_scenario_file(tmp_path, case):
     assert msg.startswith(str(path))
     for needle in needles:
         assert needle in msg, f"{needle!r} not in {msg!r}"
+
+
+def test_each_kind_is_its_own_class_and_the_base_is_the_undisturbed_hover(plants):
+    by_kind = {s.kind: type(s) for s in load_scenarios()}
+    assert set(by_kind) == set(KINDS) and all(SCENARIO_KINDS[k] is c for k, c in by_kind.items())
+    assert by_kind["gust"] is GustScenario and by_kind["turbulence"] is TurbulenceScenario
+    p = plants("fruit_fly")
+    hover = Scenario(name="hover", beats=7)
+    assert hover.kind == "hover" and hover.kind not in KINDS and hover.onset_beat == 0
+    assert np.all(hover.wind(p.vehicle) == 0) and hover.wind(p.vehicle).shape == (7, 3)
+    assert np.all(hover.reference(p.vehicle, 3) == 0) and np.all(hover.initial_state(p) == 0)
+    assert hover.overshoot(np.ones((7, 12)), np.ones((8, 12))) is None
