@@ -21,11 +21,15 @@ from ._schema import UNITS, Number, Quantity, String, Validator, in_range, nonne
 from . import _files
 from .errors import SpecFileError
 from .scales import DEG
-from .scenario_kinds import (KINDS, SCENARIO_KINDS, Criteria, GustScenario, HeadingStepScenario,  # noqa: F401
+from .scenario_kinds import (KINDS, SCENARIO_KINDS, Criteria, GustScenario, HeadingStepScenario,
                              InitialScenario, ModeScenario, PositionStepScenario, Scaled, Scenario,
                              TurbulenceScenario, WindStepScenario, mode_perturbation)
 from .signals import STATES
-from .turbulence import dryden_turbulence  # noqa: F401  (re-exported)
+from .turbulence import dryden_turbulence
+
+__all__ = ["KINDS", "SCENARIO_KINDS", "Criteria", "GustScenario", "HeadingStepScenario", "InitialScenario",
+           "ModeScenario", "PositionStepScenario", "Scaled", "Scenario", "TurbulenceScenario", "WindStepScenario",
+           "dryden_turbulence", "load_scenarios", "mode_perturbation", "parse_scenarios"]
 
 # -- files -------------------------------------------------------------------------------
 
