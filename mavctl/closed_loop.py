@@ -25,8 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .controllers.base import Controller
-from .controllers.spec import parse_spec
+from .controllers.base import Controller, Design
 from .errors import ArgumentError
 from .plant import Plant
 from .scales import noise_scales
@@ -177,7 +176,7 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
 
 def open_loop(plant: Plant) -> Controller:
     """A controller that does nothing (u = 0): the open-loop vehicle, for comparison."""
-    spec = parse_spec({"name": "open_loop", "type": "lqr", "integral_action": False}, "<open loop>")
-    return Controller(name="open_loop", kind="open_loop", plant=plant, spec=spec, dt=plant.dt,
-                      K=np.zeros((len(plant.inputs), len(STATES))),
-                      closed_loop_eigenvalues=np.linalg.eigvals(np.asarray(plant.discrete().A)), integral=False)
+    return Controller(Design(name="open_loop", kind="open_loop", plant=plant, spec=None, dt=plant.dt,
+                             K=np.zeros((len(plant.inputs), len(STATES))),
+                             closed_loop_eigenvalues=np.linalg.eigvals(np.asarray(plant.discrete().A)),
+                             integral=False))

@@ -32,7 +32,7 @@ import scipy.linalg
 from tqdm import tqdm
 
 from .closed_form import flapping_damping
-from .controllers.base import Controller, augment_with_integrators, design_matrices
+from .controllers.base import Controller, augment_with_integrators, linear_design_model
 from .errors import ArgumentError
 from .linear import hover_matrix
 from .plant import Plant
@@ -82,9 +82,8 @@ class Margins:
 
 def _loop_matrices(controller: Controller, plant: Plant | None = None):
     plant = controller.plant if plant is None else plant
-    A, B, dt = design_matrices(plant, controller.spec, integral=controller.integral)
-    if controller.dt is None:
-        dt = None
+    dt = None if controller.dt is None else controller.sample_wingbeats * plant.dt
+    A, B, dt = linear_design_model(plant, dt, controller.integral)
     return A, B, np.asarray(controller.K), dt
 
 
