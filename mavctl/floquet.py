@@ -63,19 +63,25 @@ class PeriodicSystem:
     n_states : int
     frequency : float — n [Hz]; one beat lasts 1/n [s]
     steps_per_beat : int — RK4 steps in phase per beat, as :class:`mavctl.dynamics.ResolvedDynamics`
+    one_sided : bool — evaluate each step's end stages just inside the step (offset 1e-10 of a
+        step), so a switch of ``rhs`` on a step boundary (a stroke reversal) is taken from the
+        side the step integrates; False (default) evaluates at the boundary itself, exactly as
+        ``ResolvedDynamics.beat`` does — then such a switch costs first-order accuracy
     """
 
     rhs: Callable
     n_states: int
     frequency: float
     steps_per_beat: int = 18
+    one_sided: bool = False
 
     @cached_property
     def step(self) -> ca.Function:
         """One RK4 step in phase: (x, phase0) -> x_next."""
         x, t0 = ca.SX.sym("x", self.n_states), ca.SX.sym("phase0")
         h = 1.0 / self.steps_per_beat
-        f = lambda xx, frac: self.rhs(xx, t0 + frac * h) / self.frequency  # noqa: E731
+        inset = 1e-10 if self.one_sided else 0.0
+        f = lambda xx, frac: self.rhs(xx, t0 + min(max(frac, inset), 1 - inset) * h) / self.frequency  # noqa: E731
         return ca.Function("periodic_step", [x, t0], [_rk4(f, x, h)])
 
     @cached_property
