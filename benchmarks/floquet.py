@@ -90,8 +90,8 @@ def study(species: str) -> None:
     pt = per.periodic_trim(plant)
     print(f"\n## {species} (n = {plant.flap_frequency:g} Hz, trim variable {pt.variable})")
     unit, k = ("deg", 180 / np.pi) if pt.variable == "stroke_amplitude" else ("Hz", 1.0)
-    print(f"periodic trim ({pt.steps_per_beat} steps): {pt.value * k:.4f} {unit} (averaged {pt.averaged_value * k:.4f}, "
-          f"delta {pt.delta * k:+.4f}); stroke offset {np.degrees(pt.stroke_offset):+.5f} deg "
+    print(f"periodic trim ({pt.steps_per_beat} steps): {pt.value * k:.4f} {unit} "
+          f"(averaged {pt.averaged_value * k:.4f}, delta {pt.delta * k:+.4f}); stroke offset {np.degrees(pt.stroke_offset):+.5f} deg "
           f"(averaged {np.degrees(pt.averaged_stroke_offset):+.5f}); residual {pt.residual:.1e} "
           f"in {pt.iterations} iterations")
     print("in-beat peak-to-peak: " + ", ".join(f"{s} {pt.peak_to_peak[s]:.3g}" for s in ("u", "w", "q", "theta_b"))

@@ -167,10 +167,9 @@ def test_modes_are_matched_one_to_one_with_paper_numbers(species, analysis):
     assert np.sum(np.abs(body - 1) < 1e-12) == 4
 
 
-@pytest.mark.parametrize("species", [pytest.param(s, marks=pytest.mark.slow) if s != "hawkmoth" else s
-                                     for s in SPECIES])
+@pytest.mark.parametrize("species", SPECIES)
 def test_exponents_converge_when_the_steps_are_doubled(species, analysis):
-    """36 → 72 RK4 steps per beat moves every exponent by < 0.1 % (hawkmoth, the worst, always run)."""
+    """36 → 72 RK4 steps per beat moves every exponent by < 0.1 % (hawkmoth, the worst: 0.055 %)."""
     coarse, fine = analysis(species), analysis(species, 2 * fq.FLOQUET_STEPS_PER_BEAT)
     for a, b in zip(coarse.modes, fine.modes):
         assert a.number == b.number
