@@ -44,9 +44,5 @@ def where(cond, a, b):
     return np.where(cond, a, b)
 
 
-def sign(x):
-    return ca.sign(x) if is_symbolic(x) else np.sign(x)
-
-
 def tan(x):
     return ca.tan(x) if is_symbolic(x) else np.tan(x)

@@ -68,25 +68,42 @@ class Derivatives:
         return cls(**{n: float(J[JACOBIAN_ROWS.index(n[0]), JACOBIAN_COLS.index(n[2])]) for n in DERIVATIVE_NAMES})
 
 
-def reference_scales(vehicle: Vehicle) -> dict[str, float]:
+@dataclass(frozen=True)
+class ReferenceScales:
     """The paper's nondimensionalising factors (Table I footnote), SI.
 
-    X_u, Y_v, Z_w by ρURc̄;  L_p, M_q, N_r by ρU²Rc̄²/n;  L_v, M_u by ρURc̄², with
-    U = 2ΦnR·r̂2 at the vehicle file's kinematics.
+    force : float — ρURc̄, for X_u, Y_v, Z_w [N·s/m]
+    rate : float — ρU²Rc̄²/n, for L_p, M_q, N_r [N·m·s]
+    cross : float — ρURc̄², for L_v, M_u [N·s]
     """
+
+    force: float
+    rate: float
+    cross: float
+
+    def of(self, name: str) -> float:
+        """The scale of the derivative ``name`` (one of :data:`DERIVATIVE_NAMES`)."""
+        if name in ("X_u", "Y_v", "Z_w"):
+            return self.force
+        if name in ("L_p", "M_q", "N_r"):
+            return self.rate
+        if name in ("L_v", "M_u"):
+            return self.cross
+        raise KeyError(f"no derivative named {name!r} (known: {', '.join(DERIVATIVE_NAMES)})")
+
+
+def reference_scales(vehicle: Vehicle) -> ReferenceScales:
+    """The paper's nondimensionalising factors at the vehicle file's kinematics, with
+    U = 2ΦnR·r̂2: see :class:`ReferenceScales`."""
     rho, R, c, n, U = (vehicle.air_density, vehicle.wing_length, vehicle.mean_chord,
                        vehicle.flap_frequency, vehicle.mean_flapping_speed)
-    force = rho * U * R * c
-    rate = rho * U**2 * R * c**2 / n
-    cross = rho * U * R * c**2
-    return {"X_u": force, "Y_v": force, "Z_w": force, "L_p": rate, "M_q": rate, "N_r": rate,
-            "L_v": cross, "M_u": cross}
+    return ReferenceScales(force=rho * U * R * c, rate=rho * U**2 * R * c**2 / n, cross=rho * U * R * c**2)
 
 
 def nondimensionalise(derivatives: Derivatives, vehicle: Vehicle) -> dict[str, float]:
     """Derivatives divided by :func:`reference_scales` [-]."""
     scales = reference_scales(vehicle)
-    return {k: v / scales[k] for k, v in derivatives.as_dict().items()}
+    return {k: v / scales.of(k) for k, v in derivatives.as_dict().items()}
 
 
 def flapping_damping(vehicle: Vehicle, kinematics: kin.Kinematics | None = None,

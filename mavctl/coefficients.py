@@ -7,11 +7,10 @@ per radian.  They accept numpy arrays and CasADi expressions.
 
 from __future__ import annotations
 
-import math
-
 from . import _ops
+from .scales import DEG
 
-_D = 180.0 / math.pi  # degrees per radian
+_D = 1.0 / DEG  # degrees per radian
 
 
 def lift_coefficient(alpha):

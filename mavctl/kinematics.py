@@ -114,11 +114,6 @@ def angle_of_attack(phase, wing: WingKinematics):
     return 0.5 * math.pi - wing.rotation_amplitude * _ops.fabs(_ops.sin(stroke_phase_angle(phase, wing.split_cycle)))
 
 
-def span_direction(stroke, side_sign):
-    """Unit span vector e_r in the stroke-plane (body) axes: (−sin φ, s·cos φ, 0)."""
-    return (-_ops.sin(stroke), side_sign * _ops.cos(stroke), 0.0 * stroke)
-
-
 def stroke_quadrature(split_cycle: float, points_per_halfstroke: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Nodes t̂ and weights (summing to 1) for averages over one beat of a wing.
 

@@ -1,4 +1,4 @@
-"""The linearised hover dynamics: eq. (27) of the paper, as corrected in conventions §4.
+"""The linearized hover dynamics: eq. (27) of the paper, as corrected in conventions §4.
 
 The full 12-state matrix is built from any 6×6 aerodynamic Jacobian
 ``∂(X, Y, Z, L, M, N)/∂(u, v, w, p, q, r)`` — the closed forms' (eight nonzero entries)

@@ -6,9 +6,6 @@ numbers.  Keyed by the bundled vehicle names.
 
 from __future__ import annotations
 
-CITATION = ("B. Cheng and X. Deng, \"Translational and Rotational Damping of Flapping Flight and Its "
-            "Dynamics and Stability at Hovering\", IEEE Trans. Robotics 27(5), 849-864, 2011")
-
 #: Table III: nondimensional stability derivatives.
 TABLE_III: dict[str, dict[str, float]] = {
     "fruit_fly": {"X_u": -1.48, "Y_v": -1.39, "Z_w": -1.58, "L_p": -0.56, "L_v": 0.87, "M_q": -0.19,

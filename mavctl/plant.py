@@ -24,18 +24,16 @@ from typing import Any
 
 import control
 import numpy as np
-import scipy.linalg
 
 from . import blade_element as be
 from . import closed_form as cf
 from . import linear
-from . import modes as modes_mod
 from . import trim as trim_mod
 from .errors import ArgumentError, NotStabilizableError
-from .signals import INPUT_UNITS, STATES, SUBSYSTEMS
+from .modes import ModeControllability, pbh
+from .scales import state_scales
+from .signals import INPUT_UNITS, METHODS, STATES, SUBSYSTEMS
 from .vehicle import Vehicle, load_vehicle
-
-METHODS: tuple[str, ...] = ("analytical", "blade-element")
 
 #: input name -> {kinematic parameter (blade_element.PARAMETERS): coefficient}
 MIXER: dict[str, dict[str, float]] = {
@@ -91,34 +89,59 @@ class InputLimits:
 
 
 @dataclass(frozen=True)
-class ModeControllability:
-    """PBH test of one eigenvalue (or a cluster of equal ones) of A.
+class AMatrixEntry:
+    """One entry where the analytical and blade-element A differ.
 
-    name : str — the paper's mode ("mode 2: longitudinal oscillation") or the states it moves
-    eigenvalue : complex
-    multiplicity : int
-    uncontrollable_dimension : int — 0 when the mode is controllable
-    stable : bool
+    row, col : str — state names (:data:`mavctl.signals.STATES`)
+    analytical, blade_element : float — the entry from each source, SI
+    relative : float | None — blade_element / analytical − 1 [-]; None where the closed forms give 0
     """
 
-    name: str
-    eigenvalue: complex
-    multiplicity: int
-    uncontrollable_dimension: int
-    stable: bool
-
-    @property
-    def controllable(self) -> bool:
-        return self.uncontrollable_dimension == 0
+    row: str
+    col: str
+    analytical: float
+    blade_element: float
+    relative: float | None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "eigenvalue": [self.eigenvalue.real, self.eigenvalue.imag],
-                "multiplicity": self.multiplicity, "controllable": self.controllable,
-                "uncontrollable_dimension": self.uncontrollable_dimension, "stable": self.stable}
+        return {"row": self.row, "col": self.col, "analytical": self.analytical,
+                "blade_element": self.blade_element, "relative": self.relative}
 
 
-_MODE_NAMES = {1: "longitudinal fast subsidence", 2: "longitudinal oscillation", 3: "heave subsidence",
-               4: "lateral fast subsidence", 5: "lateral oscillation", 6: "lateral slow subsidence"}
+@dataclass(frozen=True)
+class AMatrixDifferences:
+    """How the analytical and blade-element A matrices differ.
+
+    entries : tuple[AMatrixEntry] — the differing entries, largest relative difference first
+    eigenvalues_analytical, eigenvalues_blade_element : tuple[complex] — nonzero eigenvalues
+        of each A [1/s], sorted by real then imaginary part
+    """
+
+    entries: tuple[AMatrixEntry, ...]
+    eigenvalues_analytical: tuple[complex, ...]
+    eigenvalues_blade_element: tuple[complex, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        eig = {"analytical": self.eigenvalues_analytical, "blade_element": self.eigenvalues_blade_element}
+        return {"entries": [e.to_dict() for e in self.entries],
+                "eigenvalues": {k: [[z.real, z.imag] for z in v] for k, v in eig.items()}}
+
+
+@dataclass(frozen=True)
+class ControlDerivative:
+    """The wrench component one input moves most.
+
+    input : str — input name
+    component : str — "X", "Y", "Z", "L", "M" or "N"
+    value : float — ∂component/∂input, SI ([N] or [N·m] per input unit)
+    normalised : dict[str, float] — the whole column, forces ÷ weight, moments ÷ (weight·R),
+        per input unit
+    """
+
+    input: str
+    component: str
+    value: float
+    normalised: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -126,7 +149,7 @@ class Plant:
     """A linear hover plant at trim: 12 states, wing-kinematic inputs.
 
     vehicle : Vehicle — as loaded (its file kinematics untouched)
-    trim : Trim — the trimmed kinematics the plant is linearised about
+    trim : Trim — the trimmed kinematics the plant is linearized about
     method : str — where A comes from ("analytical" or "blade-element")
     inputs : tuple[str] — input names
     A : (12, 12) array; B : (12, m) array — SI, states :data:`mavctl.signals.STATES`
@@ -212,11 +235,8 @@ class Plant:
 
     # -- controllability ---------------------------------------------------------------
     def state_scales(self) -> np.ndarray:
-        """Typical magnitudes (U for velocities, n for rates, 1 rad, R for positions) for scaling."""
-        U = self.vehicle.mean_flapping_speed
-        n = self.flap_frequency
-        R = self.vehicle.wing_length
-        return np.array([U, U, U, n, n, n, 1, 1, 1, R, R, R])
+        """Typical magnitudes at the trimmed frequency: :func:`mavctl.scales.state_scales`."""
+        return state_scales(self.vehicle, self.flap_frequency)
 
     @cached_property
     def simulation_cache(self) -> dict:
@@ -250,23 +270,21 @@ class Plant:
                 f"uncontrollable unstable modes: {names}")
 
     # -- reporting ---------------------------------------------------------------------
-    def a_matrix_differences(self) -> dict[str, Any]:
+    def a_matrix_differences(self) -> AMatrixDifferences:
         """How the analytical and blade-element A matrices differ (entries and eigenvalues)."""
         Aa, Ab = self.A_analytical, self.A_blade_element
         diff = Ab - Aa
         entries = []
         for i, j in zip(*np.nonzero(np.abs(diff) > 1e-9 * np.abs(Ab).max())):
             ref = Aa[i, j]
-            entries.append({"row": STATES[i], "col": STATES[j], "analytical": float(ref),
-                            "blade_element": float(Ab[i, j]),
-                            "relative": float(diff[i, j] / ref) if ref != 0 else None})
-        entries.sort(key=lambda e: -abs(e["blade_element"] - e["analytical"]) / (abs(e["analytical"]) + 1e-300))
-        eig = {}
-        for method, A in (("analytical", Aa), ("blade_element", Ab)):
-            eig[method] = sorted((complex(z) for z in np.linalg.eigvals(A) if abs(z) > 1e-9),
-                                 key=lambda z: (z.real, z.imag))
-        return {"entries": entries,
-                "eigenvalues": {k: [[z.real, z.imag] for z in v] for k, v in eig.items()}}
+            entries.append(AMatrixEntry(row=STATES[i], col=STATES[j], analytical=float(ref),
+                                        blade_element=float(Ab[i, j]),
+                                        relative=float(diff[i, j] / ref) if ref != 0 else None))
+        entries.sort(key=lambda e: -abs(e.blade_element - e.analytical) / (abs(e.analytical) + 1e-300))
+        eig = [tuple(sorted((complex(z) for z in np.linalg.eigvals(A) if abs(z) > 1e-9),
+                            key=lambda z: (z.real, z.imag))) for A in (Aa, Ab)]
+        return AMatrixDifferences(entries=tuple(entries), eigenvalues_analytical=eig[0],
+                                  eigenvalues_blade_element=eig[1])
 
     def to_dict(self, discrete: bool = False, input_delay: bool = False) -> dict[str, Any]:
         out: dict[str, Any] = {"plant": self.vehicle.name, "method": self.method, "states": list(self.states),
@@ -285,73 +303,8 @@ class Plant:
         out["stabilizable"] = self.stabilizable
         out["uncontrollable_modes"] = [m.to_dict() for m in self.uncontrollable_modes]
         out["modes"] = [m.to_dict() for m in self.controllability]
-        out["A_differences"] = self.a_matrix_differences()
+        out["A_differences"] = self.a_matrix_differences().to_dict()
         return out
-
-
-def pbh(A: np.ndarray, B: np.ndarray, state_scale: np.ndarray, input_scale: np.ndarray,
-        vehicle: Vehicle, rtol: float = 1e-9) -> list[ModeControllability]:
-    """Popov–Belevitch–Hautus test per distinct eigenvalue, in scaled coordinates."""
-    T = np.diag(1.0 / state_scale)
-    As = T @ A @ np.linalg.inv(T)
-    Bs = T @ B @ np.diag(input_scale)
-    n = A.shape[0]
-    values = np.linalg.eigvals(As)
-    clusters: list[list[complex]] = []
-    for z in values:
-        for c in clusters:
-            if abs(z - c[0]) <= 1e-6 * max(1.0, abs(c[0])):
-                c.append(z)
-                break
-        else:
-            clusters.append([z])
-    names = _mode_names(A, vehicle)
-    out = []
-    for c in clusters:
-        lam = complex(np.mean(c))
-        if lam.imag < -1e-9 * max(1.0, abs(lam)):
-            continue  # report one of each conjugate pair
-        M = np.hstack([lam * np.eye(n) - As, Bs])
-        s = scipy.linalg.svdvals(M)
-        scale = max(s.max(), 1.0)
-        rank = int(np.sum(s > rtol * scale))
-        out.append(ModeControllability(name=names(lam, As, M, n - rank), eigenvalue=lam, multiplicity=len(c),
-                                       uncontrollable_dimension=n - rank, stable=lam.real < 0))
-    out.sort(key=lambda m: (-m.eigenvalue.real, m.name))
-    return out
-
-
-def _mode_names(A: np.ndarray, vehicle: Vehicle):
-    """A function naming an eigenvalue: the paper's mode when it matches one, else its states."""
-    known: list[tuple[complex, str]] = []
-    for sub in SUBSYSTEMS:
-        for m in modes_mod.modal_analysis(linear.submatrix(A, sub), sub, vehicle):
-            if m.number is not None:
-                known.append((m.eigenvalue, f"mode {m.number}: {_MODE_NAMES[m.number]}"))
-
-    def name(lam: complex, As: np.ndarray, M: np.ndarray, uncontrollable: int) -> str:
-        for z, label in known:
-            if abs(z - lam) <= 1e-6 * max(1.0, abs(z)) or abs(np.conj(z) - lam) <= 1e-6 * max(1.0, abs(z)):
-                return label
-        n = As.shape[0]
-        # right eigenvectors V of the cluster (the states the eigenvalue moves)
-        ul, sv, vh = np.linalg.svd(lam * np.eye(n) - As)
-        k = max(1, int(np.sum(sv < 1e-9 * max(sv.max(), 1.0))))
-        vecs = vh.conj().T[:, -k:]
-        if uncontrollable:
-            # modal coordinates η = Wᴴx (Wᴴ V = I, W the left eigenvectors, wᴴ(λI − A) = 0):
-            # the uncontrollable combinations cᴴη have cᴴ Wᴴ B = 0, and move the state along V c
-            W = ul[:, -k:]
-            W = W @ np.linalg.inv(W.conj().T @ vecs).conj().T
-            Bs = M[:, n:]
-            cu, _cs, _ = np.linalg.svd(W.conj().T @ Bs)
-            vecs = vecs @ cu[:, k - uncontrollable:]
-        weight = np.abs(vecs).sum(axis=1)
-        dominant = [STATES[i] for i in np.argsort(-weight) if weight[i] > 0.1 * weight.max()]
-        kind = "integrator" if abs(lam) < 1e-9 else "mode"
-        return f"{kind} of {', '.join(dominant[:4])}"
-
-    return name
 
 
 def build_plant(vehicle: Vehicle | str, method: str = "analytical", inputs: tuple[str, ...] | None = None,
@@ -395,14 +348,13 @@ def build_plant(vehicle: Vehicle | str, method: str = "analytical", inputs: tupl
                  limits=limits, model=model)
 
 
-def dominant_control_derivatives(plant: Plant) -> dict[str, dict[str, Any]]:
-    """For each input, the wrench component it moves most (relative to weight and weight·R)."""
-    v = plant.vehicle
-    scale = np.array([1, 1, 1, 1 / v.wing_length, 1 / v.wing_length, 1 / v.wing_length]) / v.weight
+def dominant_control_derivatives(plant: Plant) -> dict[str, ControlDerivative]:
+    """For each input (by name), the wrench component it moves most (relative to weight and weight·R)."""
+    scale = trim_mod.wrench_scale(plant.vehicle)
     out = {}
     for j, name in enumerate(plant.inputs):
         col = plant.control_derivatives[:, j] * scale
         i = int(np.argmax(np.abs(col)))
-        out[name] = {"component": be.WRENCH[i], "value": float(plant.control_derivatives[i, j]),
-                     "normalised": dict(zip(be.WRENCH, map(float, col)))}
+        out[name] = ControlDerivative(input=name, component=be.WRENCH[i], value=float(plant.control_derivatives[i, j]),
+                                      normalised=dict(zip(be.WRENCH, map(float, col))))
     return out

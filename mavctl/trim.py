@@ -17,6 +17,7 @@ import numpy as np
 from . import blade_element as be
 from . import kinematics as kin
 from .errors import TrimError
+from .scales import DEG
 from .vehicle import Vehicle
 
 TRIM_VARIABLES: tuple[str, ...] = ("stroke_amplitude", "flap_frequency")
@@ -56,11 +57,17 @@ class Trim:
         }
 
 
+def wrench_scale(vehicle: Vehicle) -> np.ndarray:
+    """(6,) factors that normalise a wrench: forces ÷ weight [1/N], moments ÷ (weight·R) [1/(N·m)]."""
+    R = vehicle.wing_length
+    return np.array([1, 1, 1, 1 / R, 1 / R, 1 / R]) / vehicle.weight
+
+
 def _residual(model: be.BladeElementModel, k: kin.Kinematics) -> tuple[np.ndarray, np.ndarray]:
     v = model.vehicle
     f, _J, P = model.averaged_jacobians(np.zeros(6), be.parameter_vector(k))
     f, P = np.array(f).ravel(), np.array(P)
-    scale = np.array([1, 1, 1, 1 / v.wing_length, 1 / v.wing_length, 1 / v.wing_length]) / v.weight
+    scale = wrench_scale(v)
     r = (f - np.array([0, 0, v.weight, 0, 0, 0])) * scale
     return r, P * scale[:, None]
 
@@ -91,7 +98,7 @@ def trim(vehicle: Vehicle, model: be.BladeElementModel | None = None, variable: 
     names = list(be.PARAMETERS)
     if variable == "stroke_amplitude":
         cols = [names.index("left_stroke_amplitude"), names.index("right_stroke_amplitude")]
-        limit, unit, scale = vehicle.max_stroke_amplitude, "deg", 180 / math.pi
+        limit, unit, scale = vehicle.max_stroke_amplitude, "deg", 1 / DEG
     else:
         cols = [names.index("flap_frequency")]
         limit, unit, scale = vehicle.max_flap_frequency, "Hz", 1.0
@@ -126,7 +133,7 @@ def trim(vehicle: Vehicle, model: be.BladeElementModel | None = None, variable: 
                         f"limit {key} = {limit * scale:g} {unit} of [trim] (lift/weight is {untrimmed:.3f} at the "
                         "file's kinematics)")
     if abs(trimmed.left.stroke_offset) + trimmed.left.stroke_amplitude / 2 > math.pi:
-        raise TrimError(f"{vehicle.name}: trimmed stroke offset {trimmed.left.stroke_offset * scale:g} deg would "
+        raise TrimError(f"{vehicle.name}: trimmed stroke offset {trimmed.left.stroke_offset / DEG:g} deg would "
                         "sweep the wing through the body")
     return Trim(trim_variable=variable, value=float(x[cols[0]]), kinematics=trimmed,
                 lift_over_weight_untrimmed=untrimmed, residual=r, iterations=iteration)

@@ -1,16 +1,16 @@
 """The ``mavctl analyze`` command, run as a user runs it."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
 from mavctl import paper
 
+from conftest import run_cli
+
 
 def run(*args, check=False):
-    proc = subprocess.run([sys.executable, "-m", "mavctl", *args], capture_output=True, text=True)
+    proc = run_cli(*args)
     if check:
         assert proc.returncode == 0, proc.stderr
     return proc

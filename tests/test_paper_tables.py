@@ -8,7 +8,6 @@ from mavctl import paper
 from mavctl.analysis import analyze
 
 
-
 @pytest.mark.parametrize("name", cf.DERIVATIVE_NAMES)
 def test_table_iii_every_entry_within_3_percent(species, name):
     nd = analyze(species).nondimensional
@@ -65,5 +64,5 @@ def test_table_v_eigenvectors(name):
 
 def test_base_translation_estimate_fruit_fly():
     """The paper: "By the use of fruit fly data, we can find M̃_q⁺ ≈ 0.08 M_u⁺"."""
-    est = analyze("fruit_fly").extra["base_translation_estimate"]
+    est = analyze("fruit_fly").base_translation_estimate
     assert est["factor"] == pytest.approx(0.08, abs=0.005)

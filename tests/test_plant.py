@@ -3,14 +3,13 @@
 Every assertion is a physical structure or a mathematical identity: symmetries of the
 kinematics, exact scalings of the quasi-steady wrench at hover, finite differences,
 matrix exponentials, PBH invariants under feedback. None compares with stored output.
-Each of the four vehicles is built and trimmed once (module-scoped cache, ~2 s each).
+Each of the four vehicles is built and trimmed once per session (the conftest ``plants`` fixture).
 """
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+from concurrent.futures import ThreadPoolExecutor
 
 import control
 import numpy as np
@@ -23,11 +22,10 @@ from mavctl import kinematics as kin
 from mavctl import linear
 from mavctl import plant as pl
 from mavctl.errors import NotStabilizableError
-from mavctl.signals import INPUTS, STATES
+from mavctl.signals import INPUTS, METHODS, STATES
 
-from conftest import ROOT
+from conftest import run_cli
 
-METHODS = ("analytical", "blade-element")
 WRENCH = ("X", "Y", "Z", "L", "M", "N")
 LONGITUDINAL_INPUTS = ("stroke_amplitude", "stroke_offset")
 LATERAL_INPUTS = ("stroke_amplitude_differential", "split_cycle_differential")
@@ -58,25 +56,7 @@ FORCED_ZERO = {
 }
 
 
-# -- fixtures ---------------------------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def plants():
-    """``plants(species, method="analytical", inputs=None)``: one model and trim per species."""
-    cache: dict[str, dict[str, pl.Plant]] = {}
-
-    def get(species: str, method: str = "analytical", inputs: tuple[str, ...] | None = None) -> pl.Plant:
-        if species not in cache:
-            a = pl.build_plant(species)
-            b = pl.build_plant(a.vehicle, method="blade-element", model=a.model, trim=a.trim)
-            cache[species] = {"analytical": a, "blade-element": b}
-        p = cache[species][method]
-        if inputs is None:
-            return p
-        return pl.build_plant(p.vehicle, method=method, inputs=inputs, model=p.model, trim=p.trim)
-
-    return get
-
+# -- helpers ----------------------------------------------------------------------------
 
 def wrench_scale(v) -> np.ndarray:
     """Forces by the weight, moments by weight·R."""
@@ -135,8 +115,8 @@ def test_each_input_acts_only_on_its_own_axis(plants, species):
         col = cd[:, j]
         dominant = WRENCH.index(DOMINANT[name])
         assert int(np.argmax(np.abs(col))) == dominant, name
-        assert reported[name]["component"] == DOMINANT[name]
-        np.testing.assert_allclose([reported[name]["normalised"][c] for c in WRENCH], col, rtol=1e-12, atol=0)
+        assert reported[name].component == DOMINANT[name]
+        np.testing.assert_allclose([reported[name].normalised[c] for c in WRENCH], col, rtol=1e-12, atol=0)
         for comp, why in FORCED_ZERO[name].items():
             assert abs(col[WRENCH.index(comp)]) <= 1e-9 * abs(col[dominant]), (name, comp, why)
         # the forced zeros are all the other components: the normalised B is diagonal
@@ -474,11 +454,11 @@ def test_base_translation_makes_blade_element_pitch_damping_larger(plants, speci
     M_q(strip) = M_q(closed form) + l1·M_u, and M_u < 0 (the base drag acts above the CoM)."""
     p = plants(species)
     v, q = p.vehicle, STATES.index("q")
-    entries = p.a_matrix_differences()["entries"]
-    qq = [e for e in entries if e["row"] == "q" and e["col"] == "q"]
+    entries = p.a_matrix_differences().entries
+    qq = [e for e in entries if e.row == "q" and e.col == "q"]
     assert len(qq) == 1
-    assert qq[0]["analytical"] == pytest.approx(p.A_analytical[q, q], rel=1e-12)
-    assert qq[0]["blade_element"] == pytest.approx(p.A_blade_element[q, q], rel=1e-12)
+    assert qq[0].analytical == pytest.approx(p.A_analytical[q, q], rel=1e-12)
+    assert qq[0].blade_element == pytest.approx(p.A_blade_element[q, q], rel=1e-12)
     assert p.A_blade_element[q, q] < p.A_analytical[q, q] < 0
     M_u = p.model.stability_jacobian(p.trim.kinematics)[4, 0]
     assert M_u < 0
@@ -517,22 +497,15 @@ def test_without_base_translation_the_strip_model_is_the_closed_forms(plants):
 
 # -- 7. the CLI -------------------------------------------------------------------------------------
 
-def _mavctl(*args) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mavctl", *args], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-
-
 @pytest.fixture(scope="module")
 def cli_runs():
-    """The three CLI runs, started together."""
-    procs = {"continuous": _mavctl("plant", "fruit_fly", "--json"),
-             "discrete": _mavctl("plant", "fruit_fly", "--json", "--discrete"),
-             "bad_input": _mavctl("plant", "fruit_fly", "--json", "--inputs", "stroke_amplitude,wing_twist")}
-    out = {}
-    for key, proc in procs.items():
-        stdout, stderr = proc.communicate(timeout=120)
-        out[key] = (proc.returncode, stdout, stderr)
-    return out
+    """The three CLI runs, started together: key -> (returncode, stdout, stderr)."""
+    runs = {"continuous": ("plant", "fruit_fly", "--json"),
+            "discrete": ("plant", "fruit_fly", "--json", "--discrete"),
+            "bad_input": ("plant", "fruit_fly", "--json", "--inputs", "stroke_amplitude,wing_twist")}
+    with ThreadPoolExecutor(len(runs)) as pool:
+        done = {key: pool.submit(run_cli, *args, timeout=120) for key, args in runs.items()}
+    return {key: (f.result().returncode, f.result().stdout, f.result().stderr) for key, f in done.items()}
 
 
 def test_cli_plant_json(cli_runs, plants):

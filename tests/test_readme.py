@@ -1,10 +1,8 @@
 """The README's synthesis script runs as it stands, and the README documents every CLI option."""
 
 import re
-import subprocess
-import sys
 
-from conftest import ROOT
+from conftest import ROOT, run_cli
 
 
 def _readme():
@@ -28,13 +26,12 @@ def test_readme_starts_with_the_two_commands():
 
 def test_readme_describes_every_cli_option():
     readme = _readme()
-    top = subprocess.run([sys.executable, "-m", "mavctl", "--help"], capture_output=True, text=True).stdout
+    top = run_cli("--help").stdout
     commands = re.findall(r"^    (\w+)\s{2,}", top, re.M)
     assert set(commands) >= {"analyze", "trim", "plant", "design", "verify", "report"}
     for command in commands:
         assert f"mavctl {command}" in readme, command
-        help_text = subprocess.run([sys.executable, "-m", "mavctl", command, "--help"],
-                                   capture_output=True, text=True).stdout
+        help_text = run_cli(command, "--help").stdout
         for option in set(re.findall(r"(--[a-z][a-z-]+)", help_text)) - {"--help"}:
             assert option in readme, (command, option)
 

@@ -1,15 +1,15 @@
 """Generated PDF reports: they open, have the pages they should, and hold the library's numbers."""
 
-import subprocess
-import sys
-
 import pytest
 from pypdf import PdfReader
 
 from mavctl.analysis import analyze
 from mavctl.errors import SpecFileError, VehicleFileError
-from mavctl.report import _fmt_eig, write_report
+from mavctl.formatting import fmt_eigenvalue
+from mavctl.report import write_report
 from mavctl.scenarios import load_scenarios
+
+from conftest import run_cli
 
 pytestmark = pytest.mark.slow
 
@@ -46,7 +46,7 @@ def test_report_holds_the_librarys_numbers(fruit_fly_report):
     text = "\n".join(pages)
     result = analyze("fruit_fly")
     for mode in result.modes:  # the open-loop mode eigenvalues, as the mode table prints them
-        assert _fmt_eig(mode.eigenvalue, 4) in text, mode.number
+        assert fmt_eigenvalue(mode.eigenvalue, 4) in text, mode.number
     for name, value in result.nondimensional.items():  # Table III comparison
         assert f"{value:.3f}" in text, name
     assert "-1.48" in text and "-0.92" in text  # the paper's Table III beside them (X_u, M_u)
@@ -85,8 +85,7 @@ def test_a_failing_run_leaves_no_file(tmp_path):
 
 
 def test_cli_report_bad_input_is_one_line_exit_2(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "mavctl", "report", "fruit_fly", "-o", str(tmp_path / "x.txt")],
-                          capture_output=True, text=True)
+    proc = run_cli("report", "fruit_fly", "-o", str(tmp_path / "x.txt"))
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
     assert not (tmp_path / "x.txt").exists()

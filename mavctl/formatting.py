@@ -1,0 +1,266 @@
+"""Text formatting, defined once: the shared pieces and the command line's tables.
+
+Eigenvalues, plain numbers, trim values, matrices, the per-wingbeat view of closed-loop
+poles and the verdict cells of closed-loop runs print the same way on the terminal
+(:mod:`mavctl.cli`) and on the report's pages (:mod:`mavctl.report_pages`); the
+``format_*`` functions build the text each ``mavctl`` command prints.  Only light imports
+here: the CLI imports this module before it knows which command runs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from . import paper
+from .signals import FIDELITIES
+
+#: Trim variables that are angles [rad]; the others are printed in their SI unit.
+_ANGLES = ("stroke_amplitude", "stroke_offset", "rotation_amplitude")
+
+
+def fmt_eigenvalue(z: complex, digits: int = 4) -> str:
+    """``-39.1`` for a real eigenvalue, ``14.2 ± 30.6i`` for a pair, ``digits`` significant figures."""
+    if abs(z.imag) < 1e-12:
+        return f"{z.real:.{digits}g}"
+    return f"{z.real:.{digits}g} ± {abs(z.imag):.{digits}g}i"
+
+
+def fmt_number(x: float | None, digits: int = 4) -> str:
+    """``x`` to ``digits`` significant figures; "–" for None, "∞"/"−∞" for infinities."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–" if x is None else ("∞" if x > 0 else "−∞")
+    return f"{x:.{digits}g}"
+
+
+def fmt_si(variable: str, value: float) -> str:
+    """A kinematic parameter in its unit: angles [rad] as degrees and radians, frequency [Hz]."""
+    if variable in _ANGLES:
+        return f"{math.degrees(value):.4f} deg ({value:.6f} rad)"
+    if variable == "flap_frequency":
+        return f"{value:.4f} Hz"
+    return f"{value:.6g}"
+
+
+def fmt_relative(relative: float | None, new: str = "new") -> str:
+    """A relative difference as a signed percentage, or ``new`` where the reference is zero."""
+    return new if relative is None else f"{relative:+.1%}"
+
+
+def matrix_lines(M: np.ndarray, rows: Sequence[str], cols: Sequence[str], width: int = 11) -> list[str]:
+    """A matrix as text lines: a header of column names, then one named line per row."""
+    lines = ["  " + " " * 9 + "".join(f"{c[:width - 1]:>{width}}" for c in cols)]
+    for name, row in zip(rows, np.asarray(M)):
+        lines.append(f"  {name:9}" + "".join(f"{x:{width}.3g}" for x in row))
+    return lines
+
+
+def per_wingbeat(eigenvalues, flap_frequency: float, dt: float | None = None) -> np.ndarray:
+    """Closed-loop poles as s/n [per wingbeat]: z-plane poles (sample time ``dt`` [s]) via ln z / dt."""
+    ev = np.asarray(eigenvalues, dtype=complex)
+    if dt is not None:
+        return np.log(ev) / dt / flap_frequency
+    return ev / flap_frequency
+
+
+def runs_by_scenario(runs: Iterable) -> tuple[list[str], dict[tuple[str, str], object]]:
+    """Scenario names in order of first appearance, and the runs keyed by (scenario, fidelity)."""
+    runs = list(runs)
+    names = list(dict.fromkeys(r.scenario for r in runs))
+    return names, {(r.scenario, r.fidelity): r for r in runs}
+
+
+def verdict_cell(run, plain: bool = False) -> str:
+    """One closed-loop run as "pass 12.3° 40": verdict, peak attitude [deg], settling time [wingbeats].
+
+    plain : the terminal's spelling ("inf", "-", "40b") instead of the report's ("∞", "–", "40")
+    """
+    m = run.metrics
+    if not math.isfinite(m.peak_attitude):
+        att = "inf" if plain else "∞"
+    else:
+        att = f"{math.degrees(m.peak_attitude):.1f}°"
+    if m.settling_beats is None:
+        settle = "-" if plain else "–"
+    else:
+        settle = f"{m.settling_beats:.0f}" + ("b" if plain else "")
+    return f"{'pass' if run.passed else 'FAIL'} {att} {settle}"
+
+
+def passed_count(runs: Sequence) -> str:
+    """"3/4": runs passed out of runs."""
+    return f"{sum(r.passed for r in runs)}/{len(runs)}"
+
+
+# -- the command line's tables ------------------------------------------------------------
+
+def _derivative_lines(result) -> list[str]:
+    ref = paper.TABLE_III.get(result.vehicle.name)
+    lines = ["Stability derivatives (hover)",
+             f"  {'':5} {'nondim':>9} " + (f"{'paper':>7} " if ref else "") + f"{'dimensional':>12}  unit"]
+    dimensional = result.derivatives.as_dict()
+    for k, nd in result.nondimensional.items():
+        row = f"  {k:5} {nd:9.3f} " + (f"{ref[k]:7.2f} " if ref else "")
+        row += f"{dimensional[k]:12.4e}  {result.derivative_units[k]}"
+        lines.append(row)
+    if result.trim is not None:
+        t = result.trim
+        lines.append(f"  at hover trim: {t.trim_variable} = {fmt_si(t.trim_variable, t.value)}")
+    ex = result.blade_element
+    if ex is not None:
+        lines.append(f"  mean lift / weight at these kinematics: {ex.lift_over_weight:.4f}")
+        name, worst = ex.largest_closed_form_difference
+        lines.append(f"  vs closed forms: largest difference {name} {worst.relative_difference:+.2%}"
+                     f" (base translation {'neglected' if ex.neglect_base_translation else 'included'})")
+        lines.append(f"  largest coupling the closed forms call zero: {ex.largest_coupling}+ = "
+                     f"{ex.couplings[ex.largest_coupling]:.3g}")
+        bt = ex.base_translation
+        if bt is not None:
+            lines.append(f"  base translation adds {bt.M_q_change_vs_closed_form:+.4f} to M_q+ "
+                         f"(paper eq. 34 estimate {bt.M_q_change_eq34:+.4f}) and "
+                         f"{bt.L_p_change_vs_closed_form:+.4f} to L_p+ (eq. 35: {bt.L_p_change_eq35:+.4f})")
+    return lines
+
+
+def _mode_lines(result) -> list[str]:
+    ref4 = paper.TABLE_IV.get(result.vehicle.name)
+    lines = ["Modes (λ in 1/s; λ/n per wingbeat)",
+             f"  {'#':>2} {'subsystem':12} {'λ':>20} {'λ/n':>18} " + (f"{'paper λ':>18} " if ref4 else "")
+             + f"{'kind':12} {'stable':6} {'t_half/t_double':>15} {'period':>9}"]
+    for m in result.modes:
+        t = m.time_to_half if m.stable else m.time_to_double
+        num = "-" if m.number is None else str(m.number)
+        row = (f"  {num:>2} {m.subsystem:12} {fmt_eigenvalue(m.eigenvalue, 4):>20} "
+               f"{fmt_eigenvalue(m.eigenvalue_nondimensional, 3):>18} ")
+        if ref4:
+            row += f"{fmt_eigenvalue(ref4[m.number], 4) if m.number in ref4 else '':>18} "
+        row += f"{m.kind:12} {'yes' if m.stable else 'NO':6} "
+        row += f"{(f'{t:.4g} s' if t is not None else '-'):>15} {(f'{m.period:.4g} s' if m.period else '-'):>9}"
+        lines.append(row)
+    return lines
+
+
+def format_analysis(result) -> str:
+    """The text ``mavctl analyze`` prints for an :class:`~mavctl.analysis.Analysis`."""
+    v = result.vehicle
+    lines = [f"{v.name}: {v.label}", f"method: {result.method}", f"source: {v.source}", ""]
+    return "\n".join(lines + _derivative_lines(result) + [""] + _mode_lines(result))
+
+
+def format_trim(vehicle_name: str, result) -> str:
+    """The text ``mavctl trim`` prints for a :class:`~mavctl.trim.Trim`."""
+    k = result.kinematics
+    lines = [f"{vehicle_name}: hover trim (blade-element model)",
+             f"  trim variable: {result.trim_variable} = {fmt_si(result.trim_variable, result.value)}",
+             f"  lift / weight at the file's kinematics: {result.lift_over_weight_untrimmed:.4f}",
+             f"  stroke amplitude {fmt_si('stroke_amplitude', k.left.stroke_amplitude)}, "
+             f"stroke offset {fmt_si('stroke_offset', k.left.stroke_offset)}, "
+             f"flap frequency {k.flap_frequency:.4f} Hz, split cycle {k.left.split_cycle:g}",
+             "  residual (forces / weight, moments / (weight * R)): "
+             + ", ".join(f"{n} {val:.1e}" for n, val in result.to_dict()["residual"].items()),
+             f"  Newton iterations: {result.iterations}"]
+    return "\n".join(lines)
+
+
+def _plant_analysis_lines(plant, dominant) -> list[str]:
+    lines = ["", "Dominant control derivatives (forces / weight, moments / (weight * R) per unit input)"]
+    for name, d in dominant.items():
+        lines.append(f"  {name:30} -> {d.component}: {d.normalised[d.component]:+.4g}")
+    lines += ["", "Controllability (PBH, per mode)"]
+    for m in plant.controllability:
+        z = m.eigenvalue
+        lines.append(f"  {m.name:40} λ = {z.real:9.4g}{z.imag:+9.4g}j  x{m.multiplicity}  "
+                     f"{'controllable' if m.controllable else 'UNCONTROLLABLE'}"
+                     f"{'' if m.stable else (', marginal' if abs(z) < 1e-9 else ', unstable')}")
+    lines.append(f"  controllable: {plant.controllable}; stabilizable: {plant.stabilizable}")
+    lines += ["", "Analytical vs blade-element A (largest relative differences)"]
+    for e in plant.a_matrix_differences().entries[:6]:
+        lines.append(f"  A[{e.row}, {e.col}]: analytical {e.analytical:.4g}, "
+                     f"blade-element {e.blade_element:.4g}  ({fmt_relative(e.relative, 'new (closed forms: 0)')})")
+    return lines
+
+
+def format_plant(plant, data: dict, dominant: dict, discrete: bool = False) -> str:
+    """The text ``mavctl plant`` prints: ``data`` is ``plant.to_dict(...)``, ``dominant`` the
+    plant's :func:`~mavctl.plant.dominant_control_derivatives`."""
+    A, B = np.asarray(data["A"]), np.asarray(data["B"])
+    kind = f"discrete, dt = 1 wingbeat = {plant.dt:.6g} s" if discrete else "continuous"
+    lines = [f"{plant.vehicle.name}: hover plant ({kind}; A from the {plant.method} model, "
+             "B from the blade-element model)",
+             f"  trim: {plant.trim.trim_variable} = {fmt_si(plant.trim.trim_variable, plant.trim.value)}", "",
+             "A (SI)"]
+    lines += matrix_lines(A, data["states"], data["states"])
+    lines += ["", "B (SI)"] + matrix_lines(B, data["states"], plant.inputs, width=14)
+    return "\n".join(lines + _plant_analysis_lines(plant, dominant))
+
+
+def format_design(controller, data: dict) -> str:
+    """The text ``mavctl design`` prints: ``data`` is ``controller.to_dict()``."""
+    plant = controller.plant
+    plane = data["eigenvalue_plane"]
+    lines = [f"{plant.vehicle.name}: {data['type']} controller '{data['controller']}' "
+             f"({'discrete, dt = ' + format(controller.dt, '.6g') + ' s' if controller.dt else 'continuous'}; "
+             f"design model: {plant.method}; integral action: {'yes' if controller.integral else 'no'})",
+             f"  stable: {'yes' if controller.stable else 'NO'}", "",
+             "Gain K (u = -K x; SI)"]
+    lines += matrix_lines(controller.K, controller.inputs, controller.states, width=11)
+    lines += ["", f"Closed-loop eigenvalues ({plane}-plane; and as s/n per wingbeat)"]
+    ev = sorted(np.asarray(controller.closed_loop_eigenvalues, dtype=complex),
+                key=lambda z: (-abs(z) if plane == "z" else z.real, z.imag))
+    dt = controller.dt if plane == "z" else None
+    for z, s_over_n in zip(ev, per_wingbeat(ev, plant.flap_frequency, dt)):
+        lines.append(f"  {z.real:12.6g} {z.imag:+12.6g}j    s/n = {s_over_n.real:9.4f} {s_over_n.imag:+9.4f}j")
+    for key in ("riccati_residual", "placement_error"):
+        if key in data:
+            lines.append(f"  {key.replace('_', ' ')}: {data[key]:.2e}")
+    return "\n".join(lines)
+
+
+def _run_table_lines(result) -> tuple[list[str], int]:
+    fids = sorted({r.fidelity for r in result.runs}, key=FIDELITIES.index)
+    names, table = runs_by_scenario(result.runs)
+    width = max(len(n) for n in names) + 2
+    lines = [f"  {'scenario':{width}}" + "".join(f"{f:>22}" for f in fids)]
+    for n in names:
+        cells = [table.get((n, f)) for f in fids]
+        lines.append(f"  {n:{width}}" + "".join(f"{'-' if r is None else verdict_cell(r, plain=True):>22}"
+                                                for r in cells))
+    lines.append("  (each cell: verdict, peak attitude, settling time in wingbeats)")
+    return lines, width
+
+
+def _robustness_lines(result) -> list[str]:
+    lines = []
+    if result.margins is not None:
+        m = result.margins
+        lines += ["", "Margins at the plant input",
+                  f"  disk margin {m.disk_margin:.3f}: gain ×{m.disk_gain_margin:.2f}, phase ±{m.disk_phase_margin:.1f}°"]
+        for name, lm in m.loops.items():
+            lines.append(f"  {name:30} gain ×[{lm['gain_reduction_margin']:.3g}, {lm['gain_margin']:.3g}], "
+                         f"phase ±{lm['phase_margin_deg']:.1f}°")
+    if result.monte_carlo is not None:
+        mc = result.monte_carlo
+        lines += ["", f"Monte Carlo (±{mc.spread:.0%} on mass, inertia, stability and control derivatives; "
+                      f"{mc.samples} samples, seed {mc.seed})",
+                  f"  fraction stable: {mc.fraction_stable:.1%}; worst {mc.measure}: {mc.worst:.4f}"]
+    return lines
+
+
+def format_verification(result) -> str:
+    """The text ``mavctl verify`` prints for a :class:`~mavctl.verify.Verification`."""
+    table, width = _run_table_lines(result)
+    lines = [f"{result.plant}: closed-loop verification of '{result.controller}'", ""] + table
+    failed = [r for r in result.runs if not r.passed]
+    if failed:
+        lines += ["", "Failures"]
+        lines += [f"  {r.scenario} [{r.fidelity}]: {'; '.join(r.failures)}" for r in failed]
+    if result.fidelity_comparison:
+        lines += ["", "Averaged vs wingbeat-resolved response (max scaled difference ÷ max scaled response)"]
+        for c in result.fidelity_comparison:
+            lines.append(f"  {c['scenario']:{width}} {c['difference']:7.1%}  verdicts "
+                         f"{'agree' if c['agree'] else 'DISAGREE'}")
+    lines += _robustness_lines(result)
+    lines += ["", f"verdict: {'PASS' if result.passed else 'FAIL'} ({passed_count(result.runs)} runs passed)"]
+    return "\n".join(lines)
