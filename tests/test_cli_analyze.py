@@ -5,6 +5,7 @@ import json
 import pytest
 
 from mavctl import paper
+from mavctl.analysis import analyze
 
 from conftest import run_cli
 
@@ -65,3 +66,21 @@ def test_help_describes_every_option():
     sub = run("analyze", "--help", check=True).stdout
     for option in ("--method", "--json", "PLANT"):
         assert option in sub
+
+
+def test_blade_element_extras_are_typed_and_keep_their_json():
+    """The blade-element results are named fields; to_dict() keeps the JSON keys the CLI prints."""
+    result = analyze("fruit_fly", method="blade-element")
+    ex = result.blade_element
+    assert result.trim is None and result.base_translation_estimate is None
+    assert ex.base_translation is not None and not ex.neglect_base_translation
+    assert ex.couplings[ex.largest_coupling] == max(ex.couplings.values(), key=abs)
+    name, worst = ex.largest_closed_form_difference
+    assert worst.relative_difference == pytest.approx(worst.blade_element / worst.closed_form - 1.0, rel=1e-12)
+    data = result.to_dict()
+    for key in ("jacobian", "lift_over_weight", "mean_wrench", "neglect_base_translation", "resolution",
+                "closed_form_comparison", "couplings", "base_translation"):
+        assert key in data, key
+    assert data["jacobian"]["dimensional"] == result.jacobian.tolist()
+    assert data["closed_form_comparison"][name]["relative_difference"] == worst.relative_difference
+    assert data["couplings"]["largest"] == {"name": ex.largest_coupling, "value": ex.couplings[ex.largest_coupling]}

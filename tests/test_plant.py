@@ -22,7 +22,7 @@ from mavctl import kinematics as kin
 from mavctl import linear
 from mavctl import plant as pl
 from mavctl.errors import NotStabilizableError
-from mavctl.signals import INPUTS, METHODS, STATES
+from mavctl.signals import INPUTS, METHODS, MODE_NAMES, STATES
 
 from conftest import run_cli
 
@@ -252,6 +252,12 @@ def test_full_inputs_controllable_and_stabilizable(plants, species, method):
     numbers = sorted(int(m.name.split(":")[0].split()[1]) for m in p.controllability if m.name.startswith("mode "))
     assert numbers == [1, 2, 3, 4, 5, 6]
     assert sum(m.multiplicity for m in p.controllability if abs(m.eigenvalue) < 1e-9) == 4
+
+
+def test_mode_names_are_the_papers(plants):
+    """The PBH test names each of the paper's modes as the paper does (mavctl.signals.MODE_NAMES)."""
+    names = {m.name for m in plants("fruit_fly").controllability if m.name.startswith("mode ")}
+    assert names == {f"mode {n}: {MODE_NAMES[n]}" for n in range(1, 7)}
 
 
 def _names(modes) -> list[str]:

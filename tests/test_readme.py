@@ -2,6 +2,8 @@
 
 import re
 
+from mavctl.vehicle import load_vehicle
+
 from conftest import ROOT, run_cli
 
 
@@ -37,8 +39,6 @@ def test_readme_describes_every_cli_option():
 
 
 def test_readme_vehicle_example_is_a_valid_vehicle_file(tmp_path):
-    from mavctl.vehicle import load_vehicle
-
     block = re.search(r"## Vehicle files.*?```toml\n(.*?)```", _readme(), re.S).group(1)
     path = tmp_path / "example.toml"
     path.write_text(block)
