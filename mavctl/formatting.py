@@ -238,8 +238,8 @@ def _robustness_lines(result) -> list[str]:
         lines += ["", "Margins at the plant input",
                   f"  disk margin {m.disk_margin:.3f}: gain ×{m.disk_gain_margin:.2f}, phase ±{m.disk_phase_margin:.1f}°"]
         for name, lm in m.loops.items():
-            lines.append(f"  {name:30} gain ×[{lm['gain_reduction_margin']:.3g}, {lm['gain_margin']:.3g}], "
-                         f"phase ±{lm['phase_margin_deg']:.1f}°")
+            lines.append(f"  {name:30} gain ×[{lm.gain_reduction_margin:.3g}, {lm.gain_margin:.3g}], "
+                         f"phase ±{lm.phase_margin_deg:.1f}°")
     if result.monte_carlo is not None:
         mc = result.monte_carlo
         lines += ["", f"Monte Carlo (±{mc.spread:.0%} on mass, inertia, stability and control derivatives; "
@@ -259,8 +259,8 @@ def format_verification(result) -> str:
     if result.fidelity_comparison:
         lines += ["", "Averaged vs wingbeat-resolved response (max scaled difference ÷ max scaled response)"]
         for c in result.fidelity_comparison:
-            lines.append(f"  {c['scenario']:{width}} {c['difference']:7.1%}  verdicts "
-                         f"{'agree' if c['agree'] else 'DISAGREE'}")
+            lines.append(f"  {c.scenario:{width}} {c.difference:7.1%}  verdicts "
+                         f"{'agree' if c.agree else 'DISAGREE'}")
     lines += _robustness_lines(result)
     lines += ["", f"verdict: {'PASS' if result.passed else 'FAIL'} ({passed_count(result.runs)} runs passed)"]
     return "\n".join(lines)

@@ -76,8 +76,8 @@ def _responses_page(plt, d: ReportData, c: ControllerEvidence):
 
 
 def _margin_rows(m) -> list[list[str]]:
-    rows = [[name, f"×[{lm['gain_reduction_margin']:.3g}, {fmt_number(lm['gain_margin'], 3)}]",
-             f"±{fmt_number(lm['phase_margin_deg'], 3)}°"] for name, lm in m.loops.items()]
+    rows = [[name, f"×[{lm.gain_reduction_margin:.3g}, {fmt_number(lm.gain_margin, 3)}]",
+             f"±{fmt_number(lm.phase_margin_deg, 3)}°"] for name, lm in m.loops.items()]
     rows.append(["all inputs at once (disk margin "
                  f"{m.disk_margin:.3f})", f"×[{1 / m.disk_gain_margin:.3g}, {m.disk_gain_margin:.3g}]",
                  f"±{m.disk_phase_margin:.3g}°"])
@@ -92,8 +92,8 @@ def _verdict_rows(d: ReportData, ver) -> list[list[str]]:
         for f in d.fidelities:
             r = by_key.get((nme, f))
             row.append("–" if r is None else verdict_cell(r))
-        comp = next((x for x in ver.fidelity_comparison if x["scenario"] == nme), None)
-        row.append(f"{comp['difference']:.1%}" if comp else "–")
+        comp = next((x for x in ver.fidelity_comparison if x.scenario == nme), None)
+        row.append(f"{comp.difference:.1%}" if comp else "–")
         rows.append(row)
     return rows
 

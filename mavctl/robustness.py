@@ -57,10 +57,6 @@ class LoopMargins:
         return {"gain_margin": self.gain_margin, "gain_reduction_margin": self.gain_reduction_margin,
                 "phase_margin_deg": self.phase_margin_deg}
 
-    def __getitem__(self, key: str) -> float:
-        """Transitional: ``loop["gain_margin"]`` as cli/report read it until they read attributes."""
-        return getattr(self, key)
-
 
 @dataclass(frozen=True)
 class Margins:

@@ -62,10 +62,6 @@ class FidelityComparison:
                 "verdicts": {"averaged": self.averaged_passed, "resolved": self.resolved_passed},
                 "agree": self.agree}
 
-    def __getitem__(self, key: str) -> Any:
-        """Transitional: ``comparison["difference"]`` as cli/report read it until they read attributes."""
-        return getattr(self, key)
-
 
 @dataclass(frozen=True)
 class Verification:
