@@ -105,18 +105,26 @@ def _beta_fit(r1: float, r2: float) -> tuple[float, float]:
 def _tilt(nodes: np.ndarray, weights: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float]:
     """λ1..λ3 with Σ w exp(λ·φ(r)) φ(r) / Σ w exp(λ·φ(r)) = target, φ = (r, r², r³); and log-normaliser.
 
-    Newton's method on the convex dual log Σ w exp(λ·φ) − λ·target.
+    Newton's method on the convex dual log Σ w exp(λ·φ) − λ·target.  The moments are
+    accepted to their rounding level (:func:`_moment_tolerance`), not to an absolute
+    figure: how close Newton gets depends on the nodes' last bits (and so on the scipy
+    release that computed them).  Refused only when the moments cannot be carried —
+    the target outside what positive weights on these nodes reach, where λ runs off.
     """
     phi = np.stack([nodes, nodes**2, nodes**3], axis=1)
     lam = np.zeros(3)
+    eps = np.finfo(float).eps
 
     def dual(l):
         z = phi @ l
         zmax = z.max()
         e = weights * np.exp(z - zmax)
-        return np.log(e.sum()) + zmax - l @ target, e / e.sum()
+        value = np.log(e.sum()) + zmax - l @ target
+        # the rounding level of that value: its terms' size times a few ulps
+        noise = 8 * eps * (abs(np.log(e.sum())) + abs(zmax) + abs(l @ target) + 1.0)
+        return value, noise, e / e.sum()
 
-    f, prob = dual(lam)
+    f, noise, prob = dual(lam)
     for _ in range(200):
         mean = prob @ phi
         grad = mean - target
@@ -125,17 +133,26 @@ def _tilt(nodes: np.ndarray, weights: np.ndarray, target: np.ndarray) -> tuple[n
         cov = (phi - mean).T @ ((phi - mean) * prob[:, None])
         step = np.linalg.lstsq(cov, grad, rcond=None)[0]
         t = 1.0
-        while True:  # backtracking; near the optimum rounding hides descent, so accept a full step there
-            f_new, prob_new = dual(lam - t * step)
-            if f_new <= f - 1e-4 * t * grad @ step or np.max(np.abs(grad)) < 1e-9 or t < 1e-12:
+        while True:  # backtracking; a decrease hidden by rounding counts as one (near the optimum)
+            f_new, noise_new, prob_new = dual(lam - t * step)
+            if (f_new <= f - 1e-4 * t * grad @ step + noise + noise_new or np.max(np.abs(grad)) < 1e-9
+                    or t < 1e-12):
                 break
             t *= 0.5
-        lam, f, prob = lam - t * step, f_new, prob_new
-    if np.max(np.abs(prob @ phi - target)) > 1e-12 or not np.all(np.isfinite(lam)):
+        lam, f, noise, prob = lam - t * step, f_new, noise_new, prob_new
+    if not np.all(np.isfinite(lam)) or np.max(np.abs(prob @ phi - target)) > _moment_tolerance(nodes):
         raise ArgumentError(f"no positive chord distribution on {len(nodes)} nodes has the area moments "
                             f"(r1, r2², r3³) = {np.round(target, 6).tolist()}")
     z = phi @ lam
     return lam, -float(np.log(np.dot(weights, np.exp(z))))
+
+
+def _moment_tolerance(nodes: np.ndarray) -> float:
+    """How close the tilted moments Σ p φ(r) must come to their target [-]: their rounding
+    level — each is a sum over the nodes of terms below 1, about one eps per node — with a
+    margin of 1000 for the rounding in the weights exp(λ·φ).  Moments that cannot be
+    carried miss by far more (λ runs off and the moments stall at the nodes' hull)."""
+    return 1000 * np.finfo(float).eps * len(nodes)
 
 
 def chord_shape(r1: float, r2: float, r3: float, n_points: int = 200) -> ChordShape:

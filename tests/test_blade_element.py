@@ -357,3 +357,40 @@ def test_strips_grow_until_positive_areas_carry_the_moments():
     J = be.BladeElementModel(v, n_strips=4, points_per_halfstroke=12).stability_jacobian(kin.from_vehicle(v))
     J8 = be.BladeElementModel(v, n_strips=8, points_per_halfstroke=12).stability_jacobian(kin.from_vehicle(v))
     np.testing.assert_allclose(J, J8, rtol=1e-9, atol=1e-12 * np.abs(J).max())
+
+
+def _jacobi_nodes(v, n):
+    """The strip solver's nodes and weights for ``v`` at ``n`` nodes (as in :func:`be.strips`)."""
+    from scipy import special
+
+    p, q = be._beta_fit(v.r1, v.r2)
+    x, w = special.roots_jacobi(n, q - 1.0, p - 1.0)
+    return 0.5 * (1.0 + x), w
+
+
+def test_the_strip_solver_accepts_moments_to_their_rounding_level():
+    """The stalk-eyed fly on 20 nodes: Newton ends a few 1e-16 from the moments with some
+    scipy releases' Gauss–Jacobi nodes and stalled at 1e-9 with an absolute tolerance; 19,
+    20 and 21 nodes give the same tilt to 1e-8."""
+    v = load_vehicle("stalk_eyed_fly")
+    target = np.array([v.r1, v.r2**2, v.r3**3])
+    tilts = {n: be._tilt(*_jacobi_nodes(v, n), target)[0] for n in (19, 20, 21)}
+    np.testing.assert_allclose(tilts[20], tilts[19], rtol=1e-8)
+    np.testing.assert_allclose(tilts[20], tilts[21], rtol=1e-8)
+    assert len(be.strips(v, 20).radii) == 20
+
+
+@pytest.mark.parametrize("target", [(0.5, 0.2, 0.1),      # r2² < r1²: a negative variance
+                                    (0.97, 0.95, 0.93)])  # beyond the outermost node
+def test_the_strip_solver_refuses_moments_that_cannot_be_carried(target):
+    nodes, weights = _jacobi_nodes(FRUIT_FLY, 6)
+    with pytest.raises(ArgumentError, match="no positive chord distribution on 6 nodes"):
+        be._tilt(nodes, weights, np.array(target))
+
+
+def test_too_few_nodes_for_the_stalk_eyed_fly_are_refused():
+    """Five nodes truly cannot carry the stalk-eyed fly's moments (λ runs off); strips() then takes six."""
+    v = load_vehicle("stalk_eyed_fly")
+    with pytest.raises(ArgumentError, match="on 5 nodes"):
+        be._tilt(*_jacobi_nodes(v, 5), np.array([v.r1, v.r2**2, v.r3**3]))
+    assert len(be.strips(v, 5).radii) == 6
