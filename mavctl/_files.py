@@ -10,6 +10,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
+from ._schema import shown, shown_text
 from .errors import MavctlError
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
@@ -41,20 +42,21 @@ def resolve(spec: str | Path, kind: str, error: type[MavctlError]) -> Path:
     if path.is_file():
         return path
     if text.endswith(".toml") or "/" in text or "\\" in text:
-        raise error(f"{text}: no such file")
+        raise error(f"{shown_text(text)}: no such file")
     folder = bundled_dir(kind)
     if folder is not None and (folder / f"{text}.toml").is_file():
         return folder / f"{text}.toml"
     names = ", ".join(bundled_names(kind)) or "none"
-    raise error(f"{text!r} is neither a file nor a bundled {kind[:-1]} name (bundled: {names})")
+    raise error(f"{shown(text)} is neither a file nor a bundled {kind[:-1]} name (bundled: {names})")
 
 
 def read_toml(path: Path, error: type[MavctlError]) -> dict:
-    """Parse a TOML file, turning read and syntax errors into ``error``."""
+    """Parse a TOML file, turning read and syntax errors into ``error`` (one line, quoting at most
+    :data:`~mavctl._schema.SHOWN_LENGTH` characters of what it cites)."""
     try:
         with open(path, "rb") as handle:
             return tomllib.load(handle)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: not valid TOML: {exc}") from None
+        raise error(f"{shown_text(path)}: not valid TOML: {shown_text(exc)}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"{path}: cannot read file: {exc}") from None
+        raise error(f"{shown_text(path)}: cannot read file: {shown_text(exc)}") from None

@@ -20,13 +20,47 @@ from typing import Any
 import numpy as np
 
 from . import _files
-from ._schema import (Number, NumberList, Quantity, String, StringList, Table, Validator, in_range, nonnegative,
-                      positive)
+from ._schema import (DEG, Number, NumberList, Quantity, String, StringList, Table, Validator, identifier, in_range,
+                      positive, shown)
 from .errors import VehicleFileError
 
-DEG = math.pi / 180.0
-
 _length_or_fraction = {"body_length": lambda ctx: ctx["body.length"]}
+
+# Physical ranges of vehicle-file quantities, generous but finite (SI).  They catch a value
+# in the wrong unit or with a slipped exponent; the physics checks below add the ranges
+# that involve two values (l̂1 within ±1 body length).
+#: the heaviest vehicle [kg] and the longest body or wing [m]
+MAX_MASS, MAX_LENGTH = 100.0, 10.0
+#: the largest principal moment of inertia [kg·m²]: MAX_MASS · MAX_LENGTH²
+MAX_INERTIA = MAX_MASS * MAX_LENGTH**2
+#: the fastest wingbeat [Hz]
+MAX_FREQUENCY = 1000.0
+#: the densest fluid [kg/m³] and the strongest gravity [m/s²]
+MAX_DENSITY, MAX_GRAVITY = 2000.0, 100.0
+#: the largest chord in a chord table, in mean chords [-]
+MAX_CHORD_RATIO = 100.0
+
+
+def _up_to(hi: float, unit: str):
+    """A check for 0 < x <= hi (``hi`` shown in ``unit``, SI)."""
+    def check(x: float) -> str | None:
+        if not x > 0:
+            return "must be > 0"
+        return None if x <= hi else f"must be <= {hi:g} {unit} (a physical vehicle's range)"
+
+    return check
+
+
+def _chord_ratio(x: float) -> str | None:
+    """A check for 0 <= c/c̄ <= MAX_CHORD_RATIO."""
+    if not x >= 0:
+        return "must be >= 0"
+    return None if x <= MAX_CHORD_RATIO else f"must be <= {MAX_CHORD_RATIO:g} (mean chords)"
+
+
+def _within(hi: float, unit: str, scale: float = 1.0):
+    """A check for -hi <= x <= hi, shown in ``unit``."""
+    return in_range(-hi, hi, unit=unit, scale=scale)
 
 #: Control inputs a vehicle file may give limits for, and the kind of their values.
 ACTUATOR_KINDS: dict[str, str] = {
@@ -43,6 +77,10 @@ DEFAULT_INPUTS: tuple[str, ...] = ("stroke_amplitude", "stroke_amplitude_differe
 
 
 def _actuator_schema(kind: str) -> dict[str, Any]:
+    """min, max (perturbations about trim: within ±1 for a number, ±180° for an angle, ±1 kHz for
+    a frequency) and an optional positive, finite rate limit per second."""
+    bound, unit, scale = {"number": (1.0, "", 1.0), "angle": (math.pi, "deg", DEG),
+                          "frequency": (MAX_FREQUENCY, "Hz", 1.0)}[kind]
     if kind == "number":
         value = lambda **kw: Number(**kw)  # noqa: E731
         rate = Quantity("per_second", required=False, default=math.inf, check=positive, doc="rate limit")
@@ -50,50 +88,60 @@ def _actuator_schema(kind: str) -> dict[str, Any]:
         value = lambda **kw: Quantity(kind, **kw)  # noqa: E731
         rate = Quantity("angular_rate" if kind == "angle" else "frequency_rate", required=False,
                         default=math.inf, check=positive, doc="rate limit")
-    return {"min": value(check=lambda x: None if x < 0 else "must be < 0 (a perturbation below trim)"),
-            "max": value(check=lambda x: None if x > 0 else "must be > 0 (a perturbation above trim)"),
+    return {"min": value(check=in_range(-bound, 0.0, hi_open=True, unit=unit, scale=scale),
+                         doc="most negative perturbation below trim"),
+            "max": value(check=in_range(0.0, bound, lo_open=True, unit=unit, scale=scale),
+                         doc="largest perturbation above trim"),
             "rate": rate}
 
 
 #: The schema of a vehicle file (version 1).
 SCHEMA: dict[str, Any] = {
     "schema": Number(required=False, default=1, integer=True, check=lambda v: None if v == 1 else "must be 1"),
-    "name": String(doc="short identifier, e.g. fruit_fly"),
-    "label": String(required=False, default="", doc="human-readable name"),
-    "source": String(doc="where the numbers come from"),
+    "name": String(check=identifier, doc="short identifier, e.g. fruit_fly: letters, digits, _ and -, starting "
+                                         "with a letter, at most 64 characters (it names report files)"),
+    "label": String(required=False, default="", doc="human-readable name (free text; plots show it literally)"),
+    "source": String(doc="where the numbers come from (free text)"),
     "body": Table(
         {
-            "mass": Quantity("mass", check=positive),
-            "length": Quantity("length", check=positive, doc="body length L"),
+            "mass": Quantity("mass", check=_up_to(MAX_MASS, "kg"), doc="m, in (0, 100] kg"),
+            "length": Quantity("length", check=_up_to(MAX_LENGTH, "m"), doc="body length L, in (0, 10] m"),
             "wing_base_height": Quantity(
                 "length", extra_units=_length_or_fraction,
-                check=in_range(-1.0, 1.0, unit="m"),
-                doc="l1: height of the wing bases above the centre of mass (l̂1 in body lengths)",
+                check=_within(MAX_LENGTH, "m"),
+                doc="l1: height of the wing bases above the centre of mass (l̂1 in body lengths), "
+                    "within ±1 body length",
             ),
             "free_body_angle": Quantity("angle", check=in_range(-math.pi / 2, math.pi / 2, unit="deg", scale=DEG),
-                                        doc="χ0: body pitch relative to the horizontal stroke plane"),
+                                        doc="χ0 of Table II, in [-90, 90] deg: the free body angle (body "
+                                            "axis against the horizontal stroke plane), recorded for "
+                                            "reference only — the model's body frame is the stroke plane, "
+                                            "so χ0 changes nothing in A or B"),
             "inertia": Table(
                 {
-                    "Ixx": Quantity("inertia", check=positive),
-                    "Iyy": Quantity("inertia", check=positive),
-                    "Izz": Quantity("inertia", check=positive),
-                    "Ixz": Quantity("inertia", required=False, default=0.0),
+                    "Ixx": Quantity("inertia", check=_up_to(MAX_INERTIA, "kg*m^2")),
+                    "Iyy": Quantity("inertia", check=_up_to(MAX_INERTIA, "kg*m^2")),
+                    "Izz": Quantity("inertia", check=_up_to(MAX_INERTIA, "kg*m^2")),
+                    "Ixz": Quantity("inertia", required=False, default=0.0, check=_within(MAX_INERTIA, "kg*m^2")),
                 },
-                doc="about the body axes through the CoM; the tensor is [[Ixx,0,-Ixz],[0,Iyy,0],[-Ixz,0,Izz]]",
+                doc="about the body axes through the CoM; the tensor is [[Ixx,0,-Ixz],[0,Iyy,0],[-Ixz,0,Izz]]; "
+                    "Ixx, Iyy, Izz in (0, 1e4] kg*m^2, positive definite",
             ),
         }
     ),
     "wing": Table(
         {
-            "length": Quantity("length", check=positive, doc="R: wing length (base to tip)"),
-            "mean_chord": Quantity("length", check=positive, doc="c̄: mean chord"),
-            "r1": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂1(S): first moment of area / R"),
-            "r2": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂2(S)"),
-            "r3": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂3(S)"),
+            "length": Quantity("length", check=_up_to(MAX_LENGTH, "m"), doc="R: wing length (base to tip), in (0, 10] m"),
+            "mean_chord": Quantity("length", check=_up_to(MAX_LENGTH, "m"), doc="c̄: mean chord, in (0, 10] m"),
+            # (0, 1] each; the moment conditions r3³ < r2² < r1 < 1 (below) make it (0, 1)
+            "r1": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂1(S): first moment of area / R, in (0, 1)"),
+            "r2": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂2(S), in (0, 1)"),
+            "r3": Number(check=in_range(0.0, 1.0, lo_open=True), doc="r̂3(S), in (0, 1)"),
             "chord_table": Table(
                 {
                     "radius": NumberList(check=in_range(0.0, 1.0), min_length=2, doc="r / R, from 0 to 1, increasing"),
-                    "chord": NumberList(check=nonnegative, min_length=2, doc="c / c̄ at those radii"),
+                    "chord": NumberList(check=_chord_ratio, min_length=2,
+                                        doc="c / c̄ at those radii, in [0, 100]"),
                 },
                 required=False,
                 doc="a measured chord, piecewise linear between the points; the strip model uses it",
@@ -102,7 +150,7 @@ SCHEMA: dict[str, Any] = {
     ),
     "kinematics": Table(
         {
-            "flap_frequency": Quantity("frequency", check=positive, doc="n"),
+            "flap_frequency": Quantity("frequency", check=_up_to(MAX_FREQUENCY, "Hz"), doc="n, in (0, 1000] Hz"),
             "stroke_amplitude": Quantity("angle", check=in_range(0.0, math.pi, lo_open=True, unit="deg", scale=DEG),
                                          doc="Φ: peak-to-peak stroke amplitude"),
             "stroke_offset": Quantity("angle", required=False, default=0.0,
@@ -125,8 +173,9 @@ SCHEMA: dict[str, Any] = {
             "max_stroke_amplitude": Quantity("angle", required=False, default=math.pi,
                                              check=in_range(0.0, math.pi, lo_open=True, unit="deg", scale=DEG),
                                              doc="upper limit of Φ for trim"),
-            "max_flap_frequency": Quantity("frequency", required=False, default=math.inf, check=positive,
-                                           doc="upper limit of n for trim"),
+            "max_flap_frequency": Quantity("frequency", required=False, default=math.inf,
+                                           check=_up_to(MAX_FREQUENCY, "Hz"),
+                                           doc="upper limit of n for trim, in (0, 1000] Hz (default: none)"),
         },
         required=False,
     ),
@@ -140,8 +189,10 @@ SCHEMA: dict[str, Any] = {
     ),
     "environment": Table(
         {
-            "air_density": Quantity("density", required=False, default=1.2, check=positive),
-            "gravity": Quantity("acceleration", required=False, default=9.81, check=positive),
+            "air_density": Quantity("density", required=False, default=1.2, check=_up_to(MAX_DENSITY, "kg/m^3"),
+                                    doc="ρ, in (0, 2000] kg/m^3"),
+            "gravity": Quantity("acceleration", required=False, default=9.81, check=_up_to(MAX_GRAVITY, "m/s^2"),
+                                doc="g, in (0, 100] m/s^2"),
         },
         required=False,
     ),
@@ -261,6 +312,10 @@ def _check_physics(v: Vehicle, where: str) -> None:
     def fail(key: str, msg: str) -> None:
         raise VehicleFileError(f"{where}: {key}: {msg}")
 
+    if not abs(v.wing_base_height) <= v.body_length:
+        fail("body.wing_base_height",
+             f"{v.wing_base_height / v.body_length:g} body lengths ({v.wing_base_height:g} m) must be within "
+             f"±1 body length (±{v.body_length:g} m)")
     if not (v.r1 < v.r2 < v.r3 <= 1.0):
         fail("wing.r1, wing.r2, wing.r3",
              f"({v.r1:g}, {v.r2:g}, {v.r3:g}) must satisfy r1 < r2 < r3 <= 1")
