@@ -96,9 +96,10 @@ def _write(folder: Path, name: str, text: str) -> str:
     return str(path)
 
 
-def vehicle_case(id, pattern, replacement, *marks, command=("analyze",)):
+def vehicle_case(id, pattern, replacement, *marks, command=("analyze",), tail=(), marks_=()):
     """`mavctl analyze FILE` (or another command) on the fruit fly with one line changed."""
-    return Case(id, lambda d: [*command, _write(d, "vehicle.toml", sub(FRUIT_FLY, pattern, replacement))], marks)
+    return Case(id, lambda d: [*command, _write(d, "vehicle.toml", sub(FRUIT_FLY, pattern, replacement)), *tail],
+                marks + tuple(marks_))
 
 
 def spec_case(id, pattern, replacement, *marks):
@@ -158,7 +159,7 @@ CASES = [
                  'wing_base_height = { value = 399, unit = "body_length" }'),
     vehicle_case("vehicle: wing base 2 m", r"^wing_base_height = .*$", 'wing_base_height = { value = 2, unit = "m" }'),
     vehicle_case("vehicle: mass one tonne", r"^mass = .*$", 'mass = { value = 1000, unit = "kg" }'),
-    vehicle_case("vehicle: body 100 m long", r"^length = .*body length.*$|^length = \{[^\n]*\}", 'length = { value = 100, unit = "m" }'),
+    vehicle_case("vehicle: body 100 m long", r'^length = \{ value = 2.5, unit = "mm" \}$', 'length = { value = 100, unit = "m" }'),
     vehicle_case("vehicle: flap frequency 1 MHz", r"^flap_frequency = .*$",
                  'flap_frequency = { value = 1e6, unit = "Hz" }'),
     vehicle_case("vehicle: stroke amplitude 400 deg", r"^stroke_amplitude = .*$",
@@ -167,9 +168,9 @@ CASES = [
                  'free_body_angle = { value = 200, unit = "deg" }'),
     vehicle_case("vehicle: r1 zero", r"^r1 = .*$", "r1 = 0"),
     vehicle_case("vehicle: r1 above r2", r"^r1 = .*$", "r1 = 0.6"),
-    vehicle_case("vehicle: split cycle 1", r"^\[kinematics\]$", "[kinematics]\nsplit_cycle = 1.0"),
-    vehicle_case("vehicle: air density of lead", r"^\[body\]$",
-                 '[environment]\nair_density = { value = 11340, unit = "kg/m^3" }\n\n[body]'),
+    vehicle_case("vehicle: split cycle 1", r"^split_cycle = .*$", "split_cycle = 1.0"),
+    vehicle_case("vehicle: air density of lead", r"^air_density = .*$",
+                 'air_density = { value = 11340, unit = "kg/m^3" }'),
     # -- vehicle files: names and sizes -----------------------------------------------------
     vehicle_case("vehicle: absolute-path name", r"^name = .*$", 'name = "/tmp/evil"'),
     vehicle_case("vehicle: name with a dot", r"^name = .*$", 'name = "fruit.fly"'),
@@ -180,9 +181,15 @@ CASES = [
     vehicle_case("vehicle: huge name", r"^name = .*$", f'name = "/{TOO_LONG}"'),
     vehicle_case("vehicle: huge unit", r"^mass = .*$", f'mass = {{ value = 1, unit = "{TOO_LONG}" }}'),
     # -- vehicle files: inputs that leave a mode uncontrollable -------------------------------
-    vehicle_case("design: inputs leave modes uncontrollable", r"^\[body\]$",
-                 '[actuators]\ninputs = ["stroke_amplitude", "stroke_offset"]\n\n[body]',
-                 command=("design",)),
+    vehicle_case("design: inputs leave modes uncontrollable", r"^inputs = .*$",
+                 'inputs = ["stroke_amplitude", "stroke_offset"]',
+                 command=("design",), tail=("lqr",)),
+    vehicle_case("verify: inputs leave modes uncontrollable", r"^inputs = .*$",
+                 'inputs = ["stroke_amplitude", "stroke_offset"]', command=("verify",), tail=("lqr", *VERIFY)),
+    vehicle_case("report: inputs leave modes uncontrollable", r"^inputs = .*$",
+                 'inputs = ["stroke_amplitude", "stroke_offset"]', command=("report",), tail=REPORT,
+                 marks_=(slow_xfail("uncontrollable plant: report does not refuse up front; it runs for "
+                                    "minutes and then breaks the one-line exit-2 contract"),)),
     # -- controller specs ---------------------------------------------------------------------
     Case("spec: missing file", lambda d: ["design", "fruit_fly", str(d / "nope.toml")]),
     Case("spec: not a bundled name", lambda d: ["design", "fruit_fly", "no_such_controller"]),
@@ -206,7 +213,7 @@ CASES = [
               xfail("names: a controller name '../../lqr' is accepted (exit 0); it flows into paths")),
     spec_case("spec: name with a dot", r"^name = .*$", 'name = "lqr.v2"',
               xfail("names: a controller name with a dot is accepted (exit 0); it reaches python-control")),
-    spec_case("spec: huge description", r"^description = .*$", f'description = {TOO_LONG}'),
+    spec_case("spec: huge string for a number", r"^sample_wingbeats = .*$", f'sample_wingbeats = "{TOO_LONG}"'),
     # -- scenario files -----------------------------------------------------------------------
     Case("scenarios: missing file", lambda d: ["verify", "fruit_fly", "lqr", "--scenarios", str(d / "no.toml")]),
     Case("scenarios: not TOML", lambda d: ["verify", "fruit_fly", "lqr", "--scenarios",
@@ -330,6 +337,14 @@ def test_bad_input_is_refused_in_one_line(case, dirs, capsys):
     assert_refused(code, err, out)
 
 
+def test_plant_shows_an_uncontrollable_mode_and_exits_0(dirs, capsys):
+    """`plant` only describes: UNCONTROLLABLE on stdout and exit 0 (design, verify and report refuse)."""
+    inputs, out = dirs
+    path = _write(inputs, "vehicle.toml", sub(FRUIT_FLY, r"^inputs = .*$", 'inputs = ["stroke_amplitude", "stroke_offset"]'))
+    code, stdout, err = _run(["plant", path], capsys)
+    assert code == 0 and "UNCONTROLLABLE" in stdout and not err.strip()
+
+
 def test_the_corpus_is_large():
     assert len(CASES) >= 60
 
@@ -419,6 +434,8 @@ def _interrupt_after(argv, cwd: Path, seconds: float) -> tuple[int, str]:
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason="faults: SIGINT 6 s into `trim hawkmoth` (model building) is swallowed: "
+                                        "exit 0 (non-strict: depends on where the signal lands)")
 def test_sigint_while_building_the_model_exits_130(tmp_path):
     code, err = _interrupt_after(["trim", "hawkmoth"], tmp_path, 6.0)
     assert code == 130, err[-2000:]

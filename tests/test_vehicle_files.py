@@ -88,6 +88,31 @@ CASES = [
     ("unit wrong kind", r"^mass = .*$", 'mass = { value = 9.6e-4, unit = "mm" }', "body.mass",
      ["'mm'", "allowed: kg, g, mg"]),
     ("split cycle outside", r"^split_cycle = .*$", "split_cycle = 1.0", "kinematics.split_cycle", ["(0, 1)"]),
+    # physical ranges (generous, finite)
+    ("wing base 399 body lengths", r"^wing_base_height = .*$", 'wing_base_height = { value = 399, unit = "body_length" }',
+     "body.wing_base_height", ["399 body lengths", "within ±1 body length"]),
+    ("wing base below by more than the body", r"^wing_base_height = .*$",
+     'wing_base_height = { value = -3, unit = "mm" }', "body.wing_base_height", ["-1.2 body lengths"]),
+    ("mass one tonne", r"^mass = .*$", 'mass = { value = 1000, unit = "kg" }', "body.mass", ["1000 kg", "<= 100 kg"]),
+    ("body 20 m long", r"^length = \{ value = 2.5, unit = \"mm\" \}$", 'length = { value = 20, unit = "m" }',
+     "body.length", ["<= 10 m"]),
+    ("frequency 1 MHz", r"^flap_frequency = .*$", 'flap_frequency = { value = 1e6, unit = "Hz" }',
+     "kinematics.flap_frequency", ["<= 1000 Hz"]),
+    ("inertia huge", r"^Iyy = .*$", 'Iyy = { value = 1e9, unit = "kg*m^2" }', "body.inertia.Iyy", ["<= 10000"]),
+    ("free body angle 200 deg", r"^free_body_angle = .*$", 'free_body_angle = { value = 200, unit = "deg" }',
+     "body.free_body_angle", ["200 deg", "[-90, 90] deg"]),
+    ("air density of lead", r"^air_density = .*$", 'air_density = { value = 11340, unit = "kg/m^3" }',
+     "environment.air_density", ["<= 2000"]),
+    # names: they become file names and python-control system names
+    ("name an absolute path", r"^name = .*$", 'name = "/tmp/evil"', "name", ["'/tmp/evil'", "letters, digits"]),
+    ("name with a dot", r"^name = .*$", 'name = "fruit.fly"', "name", ["'fruit.fly'", "starting with a letter"]),
+    ("name from a digit", r"^name = .*$", 'name = "1fly"', "name", ["'1fly'", "not allowed"]),
+    ("name empty", r"^name = .*$", 'name = ""', "name", ["''", "not allowed"]),
+    ("name too long", r"^name = .*$", f'name = "{"f" * 65}"', "name", ["at most 64 characters"]),
+    # a huge value is quoted short
+    ("huge name", r"^name = .*$", f'name = "{"x" * 100_000}"', "name", ["(100002 characters)"]),
+    ("huge unit", r"^mass = .*$", f'mass = {{ value = 1, unit = "{"u" * 100_000}" }}', "body.mass",
+     ["(100002 characters)"]),
 ]
 
 
@@ -203,3 +228,56 @@ def test_bad_chord_tables(tmp_path, fruit_fly_text, radius, chord, words):
     assert "wing.chord_table" in message
     for word in words:
         assert word in message, (word, message)
+
+
+def test_huge_values_are_quoted_short(tmp_path, fruit_fly_text):
+    """A 1 MB value gives an error line of a few hundred characters, not a megabyte."""
+    path = _write(tmp_path, _sub(fruit_fly_text, r"^source = .*$", f"source = {'1' * 1_000_000}"))
+    with pytest.raises(VehicleFileError) as info:
+        load_vehicle(path)
+    assert len(str(info.value)) < len(str(path)) + 200
+
+
+def test_names_that_are_allowed(tmp_path, fruit_fly_text):
+    for name in ("f", "fruit_fly", "Drosophila-2", "a" * 64):
+        assert load_vehicle(_write(tmp_path, _sub(fruit_fly_text, r"^name = .*$", f'name = "{name}"'))).name == name
+
+
+def test_every_kind_refuses_the_units_of_every_other_kind():
+    """Quantity accepts exactly its kind's units: each unit of another kind is refused (unless shared)."""
+    from mavctl._schema import UNITS, Quantity, Validator
+
+    v = Validator("f.toml", VehicleFileError)
+    for kind, units in UNITS.items():
+        for other, other_units in UNITS.items():
+            for unit in set(other_units) - set(units):
+                with pytest.raises(VehicleFileError, match=f"not allowed for a {kind}"):
+                    v.quantity({"value": 1.0, "unit": unit}, Quantity(kind), "k", {})
+        for unit, factor in units.items():
+            assert v.quantity({"value": 2.0, "unit": unit}, Quantity(kind), "k", {}) == 2.0 * factor
+
+
+def test_shown_cuts_long_values():
+    from mavctl._schema import shown, shown_text
+
+    assert shown("abc") == "'abc'" and shown(1.5) == "1.5"
+    long = shown("x" * 10_000)
+    assert len(long) <= 80 and "(10002 characters)" in long
+    assert shown_text("y" * 81).endswith("(81 characters)")
+
+
+@pytest.mark.parametrize("text", ["$x^2$", "cost: $5", r"a \$ b", "$\\frac{1}{", "plain"])
+def test_plain_text_is_shown_literally_by_matplotlib(text):
+    """plain_text(s) renders as s itself: no mathtext, no parse error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from mavctl._schema import plain_text
+
+    fig = Figure()
+    label = fig.text(0, 0, plain_text(text))
+    shown_as, is_math = label._preprocess_math(label.get_text())
+    assert is_math is False and shown_as == text
+    fig.canvas.draw() if hasattr(fig.canvas, "draw") else None
