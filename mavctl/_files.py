@@ -58,5 +58,7 @@ def read_toml(path: Path, error: type[MavctlError]) -> dict:
             return tomllib.load(handle)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{shown_text(path)}: not valid TOML: {shown_text(exc)}") from None
+    except ValueError as exc:  # e.g. an integer of more than sys.get_int_max_str_digits() digits
+        raise error(f"{shown_text(path)}: not valid TOML: {shown_text(exc)}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"{shown_text(path)}: cannot read file: {shown_text(exc)}") from None

@@ -179,6 +179,7 @@ CASES = [
     vehicle_case("vehicle: empty name", r"^name = .*$", 'name = ""'),
     vehicle_case("vehicle: name of 65 characters", r"^name = .*$", f'name = "{"f" * 65}"'),
     vehicle_case("vehicle: huge name", r"^name = .*$", f'name = "/{TOO_LONG}"'),
+    vehicle_case("vehicle: integer of a million digits", r"^r1 = .*$", f"r1 = {'1' * 1_000_000}"),
     vehicle_case("vehicle: huge unit", r"^mass = .*$", f'mass = {{ value = 1, unit = "{TOO_LONG}" }}'),
     # -- vehicle files: inputs that leave a mode uncontrollable -------------------------------
     vehicle_case("design: inputs leave modes uncontrollable", r"^inputs = .*$",
@@ -444,7 +445,6 @@ def test_sigint_while_building_the_model_exits_130(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="faults: SIGINT during a Monte Carlo leaves worker tracebacks on stderr")
 def test_sigint_during_a_monte_carlo_exits_130(tmp_path):
     code, err = _interrupt_after(["verify", "fruit_fly", "lqr", "--no-margins", "--fidelity", "linear",
                                   "--monte-carlo", "100000", "--workers", "2"], tmp_path, 15.0)
