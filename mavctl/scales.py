@@ -8,14 +8,12 @@ frequency n [1/s], angles by 1 rad, positions by the wing length R [m] (conventi
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from ._schema import DEG  # radians per degree, defined with the units of the file schema
 from .vehicle import Vehicle
 
-#: Radians per degree.
-DEG: float = math.pi / 180.0
+__all__ = ["DEG", "noise_scales", "state_scales"]
 
 
 def state_scales(vehicle: Vehicle, flap_frequency: float | None = None) -> np.ndarray:

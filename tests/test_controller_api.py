@@ -10,10 +10,13 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
+from mavctl.closed_loop import simulate
 from mavctl.controllers import ControlLaw, Controller, Design, design
 from mavctl.controllers import lqr as lqr_module
 from mavctl.controllers.base import bryson_weights, design_matrices
 from mavctl.controllers.lqr import lqr_gain
+from mavctl.scales import noise_scales
+from mavctl.scenarios import load_scenarios
 from mavctl.controllers.spec import parse_spec
 from mavctl.controllers.mpc import design_mpc
 from mavctl.controllers.nmpc import design_nmpc
@@ -210,3 +213,22 @@ def test_lqr_relabels_only_synthesis_failures(plants, monkeypatch):
     monkeypatch.setattr(lqr_module.control, "dlqr", fails_with(TypeError("a programming error")))
     with pytest.raises(TypeError, match="a programming error"):
         lqr_gain(A, B, Q, R, dt)
+
+
+@pytest.mark.parametrize("fidelity", ["linear", "averaged"])
+def test_from_gain_dlqr_runs_like_mavctls_lqr_in_closed_loop(plants, fidelity):
+    """A gain from control.dlqr wrapped with from_gain gives mavctl's own discrete LQR's
+    closed-loop run (same Bryson weights) to 1e-9 of each state's scale."""
+    plant = plants("fruit_fly")
+    spec = lqr_spec("discrete")
+    own = design(plant, spec)
+    Q, R = bryson_weights(plant, spec)
+    sysd = plant.discrete()
+    K, _S, _E = control.dlqr(np.asarray(sysd.A), np.asarray(sysd.B), Q, R)
+    mine = Controller.from_gain(plant, K, dt=plant.dt)
+    scale = noise_scales(plant.vehicle, plant.flap_frequency)
+    for scenario in (s for s in load_scenarios() if s.name in ("gust_side", "step_x")):
+        a, b = simulate(mine, scenario, fidelity), simulate(own, scenario, fidelity)
+        assert not a.diverged and not b.diverged
+        assert np.max(np.abs(a.x - b.x) / scale) < 1e-9, scenario.name
+        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * np.abs(b.u).max())

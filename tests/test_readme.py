@@ -19,6 +19,16 @@ def test_readme_synthesis_script_runs(capsys):
     assert out.count("peak roll") == 3
 
 
+def test_readme_controller_protocol_script_runs(capsys):
+    section = _readme().split("### The controller protocol", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
+    out = capsys.readouterr().out
+    difference = float(re.search(r"largest state difference: (\S+)", out).group(1))
+    assert difference < 1e-8  # SI states; the closed-loop test checks 1e-9 of each state's scale
+    assert "Hold passes: True" in out
+
+
 def test_readme_starts_with_the_two_commands():
     lines = _readme().splitlines()
     block = lines[lines.index("```") + 1: lines.index("```", lines.index("```") + 1)]
