@@ -33,7 +33,9 @@ def test_readme_starts_with_the_two_commands():
     lines = _readme().splitlines()
     block = lines[lines.index("```") + 1: lines.index("```", lines.index("```") + 1)]
     assert block == ['pip install . && mavctl report --all', 'pip install ".[test]" && python -m pytest']
-    assert (ROOT / ".ci" / "run").read_text().strip().endswith('pip install ".[test]" && python -m pytest')
+    # .ci/run runs that same command, as a command (not a comment), in a fresh environment
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert any(line.startswith("(fresh ") and '&& pip install ".[test]" && python -m pytest)' in line for line in ci)
 
 
 def test_readme_describes_every_cli_option():
