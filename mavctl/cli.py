@@ -1,8 +1,14 @@
 """The ``mavctl`` command line: a thin layer over the library.
 
-Every command validates its input through the library; a :class:`MavctlError` (bad
-file, impossible request) becomes one line on stderr and exit status 2.  The tables use
-the shared formatters of :mod:`mavctl.formatting`.
+Exit status: 0 success, 1 a verification FAILed, 2 bad input (a :class:`MavctlError` or
+a usage error: one line on stderr), 3 an unexpected error (one line, ``--debug`` for the
+traceback), 130 / 143 / 129 when stopped by SIGINT / SIGTERM / SIGHUP.  Every argument
+and output path is checked before any compute (the numeric ranges by the argument types at
+parse time).  Warnings raised during a command are shown after it succeeds or fails a
+verification, never in an error path.  The console entry (``main()`` without ``argv``: the
+``mavctl`` script, ``python -m mavctl``) runs the command in a supervised child process
+(:mod:`mavctl._supervise`); ``main(argv)`` runs in this process.  The tables use the shared
+formatters of :mod:`mavctl.formatting`.
 
 The command handlers import the pipeline modules they need (trim, analysis, plant,
 controllers, verification, report) when they run: those pull in CasADi, python-control
@@ -16,11 +22,17 @@ import json
 import math
 import sys
 import time
+import traceback
+import warnings
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from . import __version__
+from . import __version__, _supervise
+from ._cli_types import MAX_SAMPLES, MAX_WORKERS, check_scheduler, integer, real, scheduler_address
+from ._output import remove_temps, report_path
+from ._schema import shown_text
 from .errors import ArgumentError, MavctlError
 from .formatting import format_analysis, format_design, format_plant, format_trim, format_verification
 from .signals import FIDELITIES, METHODS
@@ -31,6 +43,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports a usage error as one line and exit status 2."""
 
     def error(self, message: str) -> None:  # noqa: D401 - argparse API
+        message = shown_text(" ".join(message.split()), 300)
         sys.stderr.write(f"{self.prog}: error: {message} (see {self.prog} --help)\n")
         sys.exit(2)
 
@@ -152,10 +165,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     fidelities = _parse_fidelities(args.fidelity)
     scenarios = _select_scenarios(args.scenarios, args.scenario)
-    if args.sensor_noise < 0:
-        raise ArgumentError(f"--sensor-noise must be >= 0, got {args.sensor_noise}")
-    if args.monte_carlo < 0:
-        raise ArgumentError(f"--monte-carlo must be >= 0, got {args.monte_carlo}")
+    check_scheduler(args.scheduler)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
     controller = design_for(args.plant, args.spec)
     result = verify(controller, scenarios, fidelities, options, margins=not args.no_margins,
@@ -170,28 +180,44 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 # -- report ---------------------------------------------------------------------------
 
-def _cmd_report(args: argparse.Namespace) -> int:
-    from .report import write_report
-
+def _report_targets(args: argparse.Namespace) -> list[tuple[str, Path]]:
+    """(PLANT, output path) of each report, every path checked (:func:`mavctl._output.report_path`)."""
     if args.all and args.plant:
         raise ArgumentError("give a PLANT or --all, not both")
     if not args.all and not args.plant:
         raise ArgumentError("give a PLANT (bundled name or vehicle file) or --all")
-    if args.all and args.output:
+    if args.all and args.output is not None:
         raise ArgumentError("-o/--output names one file; with --all the reports go to reports/<plant>.pdf")
-    if args.monte_carlo < 0:
-        raise ArgumentError(f"--monte-carlo must be >= 0, got {args.monte_carlo}")
-    fidelities = _parse_fidelities(args.fidelity)
     plants = bundled_vehicles() if args.all else [args.plant]
+    return [(plant, report_path(plant, args.output)) for plant in plants]
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    targets = _report_targets(args)
+    fidelities = _parse_fidelities(args.fidelity)
+    from .report import write_report  # after the checks: it imports matplotlib and the whole pipeline
+
     progress = sys.stderr.isatty() and not args.quiet
-    for plant in plants:
+    for plant, path in targets:
         start = time.perf_counter()
+        created = not path.parent.exists()
         if progress:
             sys.stderr.write(f"mavctl report: {plant} ...\n")
-        path = write_report(plant, specs=args.controller, path=args.output, fidelities=fidelities,
-                            monte_carlo_samples=args.monte_carlo, progress=progress)
-        print(f"{path}  ({time.perf_counter() - start:.1f} s)")
+        write_report(plant, specs=args.controller, path=path if args.output is not None else None,
+                     fidelities=fidelities, monte_carlo_samples=args.monte_carlo, progress=progress)
+        note = f"; created {path.parent}/" if created else ""
+        print(f"{path}  ({time.perf_counter() - start:.1f} s{note})")
     return 0
+
+
+def _output_files(args: argparse.Namespace) -> list[Path]:
+    """The files a command writes (for the supervisor's cleanup); cheap, no file is read."""
+    if args.command != "report":
+        return []
+    try:
+        return [path for _plant, path in _report_targets(args)]
+    except MavctlError:
+        return []
 
 
 # -- parser ---------------------------------------------------------------------------
@@ -276,16 +302,23 @@ def _add_verify(sub) -> None:
     p.add_argument("--scenario", action="append", default=None, metavar="NAME",
                    help="run only this scenario of the file (repeatable)")
     p.add_argument("--input-delay", action="store_true", help="apply each command one wingbeat late")
-    p.add_argument("--sensor-noise", type=float, default=0.0, metavar="F",
-                   help="state measurement noise, std as a fraction of each state's scale (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise (default 0)")
+    p.add_argument("--sensor-noise", type=real(0.0, math.inf), default=0.0, metavar="F",
+                   help="state measurement noise, std as a fraction of each state's scale (finite, >= 0; "
+                        "default 0)")
+    p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
+                   help="random seed of the sensor noise, 0 … 2**32-1 (default 0)")
     p.add_argument("--no-margins", action="store_true", help="skip the loop margins")
-    p.add_argument("--monte-carlo", type=int, default=0, metavar="N",
-                   help="Monte Carlo samples over parameter uncertainty (default 0: none)")
-    p.add_argument("--spread", type=float, default=0.2, help="Monte Carlo relative spread (default 0.2 = ±20%%)")
-    p.add_argument("--workers", type=int, default=None, help="Monte Carlo worker processes (default: all cores)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the Monte Carlo on a Dask cluster at this scheduler address (needs mavctl[dask])")
+    p.add_argument("--monte-carlo", type=integer(0, MAX_SAMPLES), default=0, metavar="N",
+                   help=f"Monte Carlo samples over parameter uncertainty, 0 … {MAX_SAMPLES} (default 0: none)")
+    p.add_argument("--spread", type=real(0.0, 1.0, hi_open=True), default=0.2,
+                   help="Monte Carlo relative spread in [0, 1) (default 0.2 = ±20%%)")
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=None,
+                   help=f"Monte Carlo worker processes, 1 … {MAX_WORKERS} = min(64, 4 × cores) "
+                        "(default: all cores; 1: in this process)")
+    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
+                   help="run the Monte Carlo on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, "
+                        "connected to and checked before any compute (needs mavctl[dask]; the scheduler must "
+                        "be trusted: results travel by pickle)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_verify)
 
@@ -299,14 +332,18 @@ def _add_report(sub) -> None:
                                    "margins, Monte Carlo summary and pass/fail table. Written atomically.")
     p.add_argument("plant", metavar="PLANT", nargs="?", default=None,
                    help="bundled vehicle name or path to a vehicle TOML file")
-    p.add_argument("--all", action="store_true", help="one report per bundled vehicle, to reports/<plant>.pdf")
+    p.add_argument("--all", action="store_true",
+                   help="one report per bundled vehicle, to reports/<plant>.pdf (reports/ is created in the "
+                        "current directory when missing)")
     p.add_argument("--controller", action="append", default=None, metavar="SPEC",
                    help="controller spec to include (repeatable; default: every bundled spec)")
-    p.add_argument("-o", "--output", default=None, metavar="FILE", help="output PDF (default reports/<plant>.pdf)")
+    p.add_argument("-o", "--output", default=None, metavar="FILE",
+                   help="output PDF in an existing writable directory (default reports/<plant>.pdf, <plant> "
+                        "the bundled name or the vehicle file's stem; reports/ is created when missing)")
     p.add_argument("--fidelity", default="all", metavar="LIST",
                    help="comma-separated fidelities: linear, averaged, resolved, or all (default)")
-    p.add_argument("--monte-carlo", type=int, default=200, metavar="N",
-                   help="Monte Carlo samples per controller (default 200; 0: none)")
+    p.add_argument("--monte-carlo", type=integer(0, MAX_SAMPLES), default=200, metavar="N",
+                   help=f"Monte Carlo samples per controller, 0 … {MAX_SAMPLES} (default 200; 0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_report)
 
@@ -317,6 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
         "(Cheng & Deng 2011), blade-element model, trim, plants, controllers, closed-loop "
         "verification and PDF reports."))
     parser.add_argument("--version", action="version", version=f"mavctl {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an unexpected error (exit status 3) and every warning")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for add in (_add_analyze, _add_trim, _add_plant, _add_design, _add_verify, _add_report):
@@ -324,20 +363,61 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the parsed command: its exit status, errors as one line (see the module docstring)."""
+    prefix = f"mavctl {args.command}"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            code = int(args.func(args) or 0)
+        except MavctlError as exc:
+            sys.stderr.write(f"{prefix}: error: {_one_line(exc)}\n")
+            code = 2
+        except BrokenPipeError:  # output piped into e.g. `head`
+            sys.stderr.close()
+            return 0
+        except KeyboardInterrupt:
+            sys.stderr.write(f"{prefix}: interrupted\n")
+            return 130
+        except Exception as exc:  # noqa: BLE001 - the one line of an unexpected error
+            if args.debug:
+                traceback.print_exc()
+            sys.stderr.write(f"{prefix}: internal error: {type(exc).__name__}: {shown_text(_one_line(exc))} "
+                             "(run with --debug for the traceback)\n")
+            code = 3
+    if code in (0, 1) or args.debug:
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except MavctlError as exc:
-        sys.stderr.write(f"mavctl {args.command}: error: {exc}\n")
-        return 2
-    except BrokenPipeError:  # output piped into e.g. `head`
-        sys.stderr.close()
-        return 0
-    except KeyboardInterrupt:
-        sys.stderr.write("mavctl: interrupted\n")
-        return 130
+    """The ``mavctl`` command.  Without ``argv`` (the console entry) the command runs in a supervised
+    child process that a signal stops at once (:mod:`mavctl._supervise`); with ``argv`` in this one."""
+    args = build_parser().parse_args(argv)
+    if argv is None and _supervise.supported():
+        outputs = _output_files(args)
+        new_dirs = {p.parent for p in outputs if not p.parent.exists()}
+        code = _supervise.supervise(args.command, lambda child: _remove_outputs(outputs, new_dirs, child))
+        if code is not None:
+            return code
+    return _run(args)
+
+
+def _remove_outputs(outputs: list[Path], new_dirs: set[Path], child: int) -> None:
+    """After the child was killed: remove its temporaries, and ``reports/`` if it created it (and it
+    is empty)."""
+    for path in outputs:
+        remove_temps(path.parent, path.suffix, pid=child)
+    for folder in new_dirs:
+        try:
+            folder.rmdir()  # only succeeds when empty
+        except OSError:
+            pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -99,6 +99,7 @@ def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelitie
     scenarios = load_scenarios() if scenarios is None else list(scenarios)
     bar = tqdm(total=1 + len(specs), desc=f"report {v.name}", unit="step") if progress else None
     plant = build_plant(v)
+    plant.require_stabilizable()  # refuse before the analyses and designs, naming the modes
     an = analyze(v, "analytical")
     be = analyze(v, "blade-element", model=plant.model)
     be0 = analyze(v, "blade-element", neglect_base_translation=True)

@@ -7,22 +7,24 @@ and lays it out with matplotlib on A4 pages (:mod:`mavctl.report_pages`,
 :mod:`mavctl.report_controller_pages`): titled, axes labelled with units, page numbers,
 and a first page with the verdict.
 
-The file is written atomically (to a temporary file beside the target, then renamed), so
-a failed run leaves nothing half-written; the PDF carries no creation date, so the same
-inputs give the same numbers and the same file content.
+The output path is checked before any compute; the file is written atomically
+(:func:`mavctl._output.write_atomically`: a temporary file beside the target with the
+user's umask, then renamed), so a failed or interrupted run leaves nothing half-written.
+The default path ``reports/<plant>.pdf`` comes from the PLANT argument (a bundled name or
+the file's stem), never from the file's content.  The PDF carries no creation date, so
+the same inputs give the same numbers and the same file content.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
 import matplotlib
 from matplotlib.backends.backend_pdf import PdfPages
 
-from .errors import ArgumentError
+from ._output import report_path, write_atomically
+from ._output import default_report_path as default_path  # noqa: F401 - the public name here
 from .evidence import ControllerEvidence, ReportData, gather  # noqa: F401 - the report's data, re-exported
 from .report_controller_pages import controller_pages
 from .report_pages import PAGES
@@ -53,10 +55,6 @@ def render(d: ReportData, path: Path) -> int:
     return total
 
 
-def default_path(vehicle: Vehicle) -> Path:
-    return Path("reports") / f"{vehicle.name}.pdf"
-
-
 def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, path: str | Path | None = None,
                  fidelities: Sequence[str] = FIDELITIES, scenarios: Sequence[Scenario] | None = None,
                  monte_carlo_samples: int = 200, progress: bool = False, workers: int | None = None) -> Path:
@@ -66,22 +64,13 @@ def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, pat
     ----------
     vehicle : Vehicle or str — a vehicle, bundled name or path
     specs : controller specs (names or paths); default every bundled spec
-    path : output file; default ``reports/<vehicle>.pdf``
+    path : output file, whose directory must exist; default ``reports/<plant>.pdf``
+        (:func:`default_path`; ``reports/`` is created when missing)
     fidelities, scenarios : as :func:`mavctl.verify.verify`
     monte_carlo_samples : per controller (0: none)
     """
+    out = report_path(vehicle, path)
     v = load_vehicle(vehicle)
-    out = Path(path) if path is not None else default_path(v)
-    if out.suffix.lower() != ".pdf":
-        raise ArgumentError(f"{out}: the report is a PDF; give a path ending in .pdf")
     data = gather(v, specs, fidelities, scenarios, monte_carlo_samples, progress, workers)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    try:
-        render(data, Path(tmp))
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomically(out, lambda tmp: render(data, tmp), create_parent=path is None)
     return out

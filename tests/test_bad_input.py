@@ -10,7 +10,7 @@ would cost minutes); a handful run through a real subprocess.
 Cases that fail today because of code outside the vehicle-file and schema modules are
 ``xfail(strict=True)`` with the class of the issue and what happens now, so they turn into
 XPASS failures once fixed; those that only fail after minutes of compute do not run
-(``xfail(run=False)``).  The fault tests (signals during the work) are ``slow``.
+(``xfail(run=False)``).  The fault tests (signals during the work) are in ``test_faults.py``.
 """
 
 from __future__ import annotations
@@ -188,9 +188,7 @@ CASES = [
     vehicle_case("verify: inputs leave modes uncontrollable", r"^inputs = .*$",
                  'inputs = ["stroke_amplitude", "stroke_offset"]', command=("verify",), tail=("lqr", *VERIFY)),
     vehicle_case("report: inputs leave modes uncontrollable", r"^inputs = .*$",
-                 'inputs = ["stroke_amplitude", "stroke_offset"]', command=("report",), tail=REPORT,
-                 marks_=(slow_xfail("uncontrollable plant: report does not refuse up front; it runs for "
-                                    "minutes and then breaks the one-line exit-2 contract"),)),
+                 'inputs = ["stroke_amplitude", "stroke_offset"]', command=("report",), tail=(*REPORT, "-o", "r.pdf")),
     # -- controller specs ---------------------------------------------------------------------
     Case("spec: missing file", lambda d: ["design", "fruit_fly", str(d / "nope.toml")]),
     Case("spec: not a bundled name", lambda d: ["design", "fruit_fly", "no_such_controller"]),
@@ -246,43 +244,58 @@ CASES = [
     args_case("args: empty input list", "plant", "fruit_fly", "--inputs", ","),
     args_case("args: input twice", "plant", "fruit_fly", "--inputs", "stroke_offset,stroke_offset"),
     verify_case("args: unknown fidelity", "--fidelity", "perfect"),
-    verify_case("args: --workers -3", "--monte-carlo", "2", "--workers", "-3",
-                marks=[xfail("arguments validated late: --workers -3 is accepted (exit 0)")]),
-    verify_case("args: --workers 10000", "--monte-carlo", "2", "--workers", "10000",
-                marks=[xfail("arguments validated late: --workers 10000 is accepted (exit 0)")]),
-    verify_case("args: --workers zero", "--monte-carlo", "2", "--workers", "0",
-                marks=[xfail("arguments validated late: --workers 0 is accepted (exit 0)")]),
-    verify_case("args: --seed -1", "--seed", "-1",
-                marks=[xfail("arguments validated late: --seed -1: numpy's ValueError traceback, exit 1")]),
-    verify_case("args: --sensor-noise nan", "--sensor-noise", "nan",
-                marks=[xfail("arguments validated late: --sensor-noise nan is silently ignored (PASS, exit 0)")]),
-    verify_case("args: --sensor-noise inf", "--sensor-noise", "inf",
-                marks=[xfail("arguments validated late: --sensor-noise inf is accepted: exit 1 and "
-                                  "RuntimeWarnings (invalid value) on stderr")]),
+    verify_case("args: --workers -3", "--monte-carlo", "2", "--workers", "-3"),
+    verify_case("args: --workers 10000", "--monte-carlo", "2", "--workers", "10000"),
+    verify_case("args: --workers zero", "--monte-carlo", "2", "--workers", "0"),
+    verify_case("args: --seed -1", "--seed", "-1"),
+    verify_case("args: --sensor-noise nan", "--sensor-noise", "nan"),
+    verify_case("args: --sensor-noise inf", "--sensor-noise", "inf"),
     verify_case("args: --sensor-noise negative", "--sensor-noise", "-0.1"),
     verify_case("args: --sensor-noise a word", "--sensor-noise", "lots"),
     verify_case("args: --monte-carlo 1e9", "--monte-carlo", "1e9"),
     verify_case("args: --monte-carlo negative", "--monte-carlo", "-5"),
     verify_case("args: --spread negative", "--monte-carlo", "2", "--spread", "-0.2"),
     verify_case("args: --spread nan", "--monte-carlo", "2", "--spread", "nan"),
-    verify_case("args: malformed --scheduler", "--monte-carlo", "2", "--scheduler", "not a host:port:x",
-                marks=[xfail("arguments validated late: a malformed --scheduler address: dask's ValueError "
-                                  "traceback after the scenarios ran, exit 1")]),
+    verify_case("args: malformed --scheduler", "--monte-carlo", "2", "--scheduler", "not a host:port:x"),
     verify_case("args: unreachable --scheduler", "--monte-carlo", "2", "--scheduler", "tcp://127.0.0.1:9",
                 marks=[slow_xfail("arguments validated late: an unreachable scheduler is waited for")]),
     args_case("args: report with neither plant nor --all", "report"),
     args_case("args: report with plant and --all", "report", "fruit_fly", "--all"),
     args_case("args: report --monte-carlo negative", "report", "fruit_fly", "--monte-carlo", "-1"),
+    args_case("args: report --monte-carlo above the bound", "report", "fruit_fly", "--monte-carlo", "100001"),
+    args_case("args: report --monte-carlo a float", "report", "fruit_fly", "--monte-carlo", "2.5"),
+    verify_case("args: --workers a word", "--workers", "many"),
+    verify_case("args: --workers above the cap", "--workers", str(cli.MAX_WORKERS + 1)),
+    verify_case("args: --seed 2**32", "--seed", str(2**32)),
+    verify_case("args: --seed huge", "--seed", "9" * 5000),
+    verify_case("args: --sensor-noise -inf", "--sensor-noise", "-inf"),
+    verify_case("args: --monte-carlo above the bound", "--monte-carlo", str(cli.MAX_SAMPLES + 1)),
+    verify_case("args: --spread 1", "--spread", "1"),
+    verify_case("args: --spread inf", "--spread", "inf"),
+    verify_case("args: --scheduler http://", "--scheduler", "http://127.0.0.1:8786"),
+    verify_case("args: --scheduler without a port", "--scheduler", "tcp://127.0.0.1"),
+    verify_case("args: --scheduler port 70000", "--scheduler", "tcp://127.0.0.1:70000"),
+    verify_case("args: --scheduler huge", "--scheduler", f"tcp://{TOO_LONG}:1"),
+    args_case("args: --debug after the command", "trim", "fruit_fly", "--debug"),
+    args_case("args: huge unknown option", "trim", "fruit_fly", f"--{TOO_LONG}"),
     # -- output paths -------------------------------------------------------------------------
     Case("output: into a directory that does not exist",
-         lambda d: ["report", "fruit_fly", *REPORT, "-o", str(Path.cwd() / "missing" / "r.pdf")],
-         (slow_xfail("output paths: checked only after the report is computed, then created by mkdir -p"),)),
-    Case("output: a directory", lambda d: ["report", "fruit_fly", *REPORT, "-o", str(d)],
-         (slow_xfail("output paths: checked only after the report is computed"),)),
-    Case("output: a read-only file system", lambda d: ["report", "fruit_fly", *REPORT, "-o", "/proc/mavctl-r.pdf"],
-         (slow_xfail("output paths: checked only after the report is computed"),)),
-    Case("output: empty path", lambda d: ["report", "fruit_fly", *REPORT, "-o", ""],
-         (slow_xfail("output paths: an empty -o is taken as the default path after the work"),)),
+         lambda d: ["report", "fruit_fly", *REPORT, "-o", str(Path.cwd() / "missing" / "r.pdf")]),
+    Case("output: a directory", lambda d: ["report", "fruit_fly", *REPORT, "-o", str(d)]),
+    Case("output: a directory, with a slash", lambda d: ["report", "fruit_fly", *REPORT, "-o", "new/"]),
+    Case("output: a read-only file system", lambda d: ["report", "fruit_fly", *REPORT, "-o", "/proc/mavctl-r.pdf"]),
+    Case("output: empty path", lambda d: ["report", "fruit_fly", *REPORT, "-o", ""]),
+    Case("output: blank path", lambda d: ["report", "fruit_fly", *REPORT, "-o", "  "]),
+    Case("output: not a PDF", lambda d: ["report", "fruit_fly", *REPORT, "-o", "r.txt"]),
+    Case("output: no suffix", lambda d: ["report", "fruit_fly", *REPORT, "-o", "r"]),
+    Case("output: a device", lambda d: ["report", "fruit_fly", *REPORT, "-o", "/dev/null"]),
+    Case("output: beside a file, not in a directory",
+         lambda d: ["report", "fruit_fly", *REPORT, "-o", _write(d, "file", "x") + "/r.pdf"]),
+    Case("output: default path from an unsafe file name",
+         lambda d: ["report", _write(d, "my fly.toml", FRUIT_FLY), *REPORT]),
+    Case("output: default path from a file name with a dot",
+         lambda d: ["report", _write(d, "fruit.fly.toml", FRUIT_FLY), *REPORT]),
+    Case("output: huge path", lambda d: ["report", "fruit_fly", *REPORT, "-o", f"/{TOO_LONG}/r.pdf"]),
     Case("output: with --all", lambda d: ["report", "--all", "-o", str(Path.cwd() / "r.pdf")]),
 ]
 
@@ -372,7 +385,6 @@ def test_a_huge_value_in_a_real_process(tmp_path):
     assert_refused(r.returncode, r.stderr, out)
 
 
-@pytest.mark.xfail(strict=True, reason="crashes look like failures: an unexpected error exits 1 with a traceback")
 def test_an_internal_error_is_one_line_with_exit_3(tmp_path, monkeypatch, capsys):
     """An unexpected exception (here planted in the trim) is 'internal error', exit 3, one line."""
     import mavctl.trim
@@ -412,61 +424,9 @@ def test_a_controller_refuses_a_non_finite_state(lqr_controller, bad):
         lqr_controller.step(x)
 
 
-# -- faults: signals during the work -------------------------------------------------------------
+# -- helpers -------------------------------------------------------------------------------------
 
 def _env() -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     return env
-
-
-def _start(argv, cwd) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mavctl", *argv], cwd=cwd, env=_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _interrupt_after(argv, cwd: Path, seconds: float) -> tuple[int, str]:
-    proc = _start(argv, cwd)
-    time.sleep(seconds)
-    assert proc.poll() is None, "finished before the signal"
-    proc.send_signal(signal.SIGINT)
-    _out, err = proc.communicate(timeout=120)
-    return proc.returncode, err
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="faults: SIGINT 6 s into `trim hawkmoth` (model building) is swallowed: "
-                                        "exit 0 (non-strict: depends on where the signal lands)")
-def test_sigint_while_building_the_model_exits_130(tmp_path):
-    code, err = _interrupt_after(["trim", "hawkmoth"], tmp_path, 6.0)
-    assert code == 130, err[-2000:]
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
-    assert not any(tmp_path.iterdir())
-
-
-@pytest.mark.slow
-def test_sigint_during_a_monte_carlo_exits_130(tmp_path):
-    code, err = _interrupt_after(["verify", "fruit_fly", "lqr", "--no-margins", "--fidelity", "linear",
-                                  "--monte-carlo", "100000", "--workers", "2"], tmp_path, 15.0)
-    assert code == 130, err[-2000:]
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
-    assert not any(tmp_path.iterdir())
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="faults: SIGKILL during the write leaves the temporary file beside the target")
-def test_sigkill_during_the_pdf_write_leaves_no_partial_file(tmp_path):
-    from pypdf import PdfReader
-
-    target = tmp_path / "r.pdf"
-    proc = _start(["report", "fruit_fly", *REPORT, "-o", str(target)], tmp_path)
-    deadline = time.monotonic() + 600
-    while proc.poll() is None and not any(tmp_path.iterdir()) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    proc.kill()
-    proc.communicate(timeout=60)
-    left = sorted(tmp_path.iterdir())
-    # nothing, or the complete report (renamed into place in one step)
-    assert left in ([], [target]), left
-    if left:
-        assert len(PdfReader(target).pages) > 0

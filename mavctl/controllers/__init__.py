@@ -36,11 +36,15 @@ DESIGNERS: dict[str, Callable[[Plant, ControllerSpec], Controller]] = {
 
 
 def design(plant: Plant, spec: ControllerSpec | str) -> Controller:
-    """Synthesise the controller a spec describes on ``plant``."""
+    """Synthesise the controller a spec describes on ``plant``.
+
+    Raises :class:`~mavctl.errors.NotStabilizableError` (naming the modes) before any synthesis
+    when the plant's inputs leave an unstable mode uncontrollable."""
     spec = load_spec(spec)
     if spec.type not in DESIGNERS:
         raise SpecFileError(f"{spec.path}: type: {spec.type!r} has no synthesis routine here "
                             f"(available: {', '.join(DESIGNERS)})")
+    plant.require_stabilizable()
     return DESIGNERS[spec.type](plant, spec)
 
 
