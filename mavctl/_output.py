@@ -17,7 +17,7 @@ from typing import Callable, TypeVar
 
 from ._schema import IDENTIFIER_RULE, identifier, shown, shown_text
 from .errors import ArgumentError
-from .vehicle import Vehicle
+from .vehicle import Vehicle, bundled_vehicles
 
 T = TypeVar("T")
 
@@ -69,6 +69,13 @@ def check_output_path(path: str | Path, suffix: str, create_parent: bool = False
     ``create_parent`` (the documented default folder ``reports/``), one that can be created in
     an existing writable directory.  Nothing is created here.
     """
+    try:
+        return _checked_output_path(path, suffix, create_parent)
+    except OSError as exc:  # e.g. a name too long for the file system
+        raise ArgumentError(f"{shown_text(path)}: not a usable output path: {exc.strerror or shown_text(exc)}") from None
+
+
+def _checked_output_path(path: str | Path, suffix: str, create_parent: bool) -> Path:
     text = str(path)
     if not text.strip():
         raise ArgumentError("-o/--output: the output path is empty; give a file name ending in " + suffix)
@@ -144,3 +151,27 @@ def report_path(plant: Vehicle | str | Path, path: str | Path | None = None) -> 
     if path is not None:
         return check_output_path(path, ".pdf")
     return check_output_path(default_report_path(plant), ".pdf", create_parent=True)
+
+
+def report_targets(plant: str | None, all_plants: bool, output: str | None) -> list[tuple[str, Path]]:
+    """(PLANT, checked output path) of each report of ``mavctl report [PLANT | --all] [-o FILE]``."""
+    if all_plants and plant:
+        raise ArgumentError("give a PLANT or --all, not both")
+    if not all_plants and not plant:
+        raise ArgumentError("give a PLANT (bundled name or vehicle file) or --all")
+    if all_plants and output is not None:
+        raise ArgumentError("-o/--output names one file; with --all the reports go to reports/<plant>.pdf")
+    plants = bundled_vehicles() if all_plants else [plant]
+    return [(p, report_path(p, output)) for p in plants]
+
+
+def remove_outputs(outputs: list[Path], new_dirs: set[Path], child: int) -> None:
+    """After process ``child`` was killed: remove its temporaries beside ``outputs``, and the
+    directories of ``new_dirs`` (``reports/``, created by it) when empty."""
+    for path in outputs:
+        remove_temps(path.parent, path.suffix, pid=child)
+    for folder in new_dirs:
+        try:
+            folder.rmdir()  # only succeeds when empty
+        except OSError:
+            pass

@@ -31,12 +31,12 @@ import numpy as np
 
 from . import __version__, _supervise
 from ._cli_types import MAX_SAMPLES, MAX_WORKERS, check_scheduler, integer, real, scheduler_address
-from ._output import remove_temps, report_path
+from ._output import remove_outputs, report_targets
 from ._schema import shown_text
 from .errors import ArgumentError, MavctlError
 from .formatting import format_analysis, format_design, format_plant, format_trim, format_verification
 from .signals import FIDELITIES, METHODS
-from .vehicle import bundled_vehicles, load_vehicle
+from .vehicle import load_vehicle
 
 
 class _Parser(argparse.ArgumentParser):
@@ -180,20 +180,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 # -- report ---------------------------------------------------------------------------
 
-def _report_targets(args: argparse.Namespace) -> list[tuple[str, Path]]:
-    """(PLANT, output path) of each report, every path checked (:func:`mavctl._output.report_path`)."""
-    if args.all and args.plant:
-        raise ArgumentError("give a PLANT or --all, not both")
-    if not args.all and not args.plant:
-        raise ArgumentError("give a PLANT (bundled name or vehicle file) or --all")
-    if args.all and args.output is not None:
-        raise ArgumentError("-o/--output names one file; with --all the reports go to reports/<plant>.pdf")
-    plants = bundled_vehicles() if args.all else [args.plant]
-    return [(plant, report_path(plant, args.output)) for plant in plants]
-
-
 def _cmd_report(args: argparse.Namespace) -> int:
-    targets = _report_targets(args)
+    targets = report_targets(args.plant, args.all, args.output)
     fidelities = _parse_fidelities(args.fidelity)
     from .report import write_report  # after the checks: it imports matplotlib and the whole pipeline
 
@@ -212,10 +200,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _output_files(args: argparse.Namespace) -> list[Path]:
     """The files a command writes (for the supervisor's cleanup); cheap, no file is read."""
-    if args.command != "report":
-        return []
     try:
-        return [path for _plant, path in _report_targets(args)]
+        return [path for _plant, path in report_targets(args.plant, args.all, args.output)] \
+            if args.command == "report" else []
     except MavctlError:
         return []
 
@@ -402,22 +389,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv is None and _supervise.supported():
         outputs = _output_files(args)
         new_dirs = {p.parent for p in outputs if not p.parent.exists()}
-        code = _supervise.supervise(args.command, lambda child: _remove_outputs(outputs, new_dirs, child))
+        code = _supervise.supervise(args.command, lambda child: remove_outputs(outputs, new_dirs, child))
         if code is not None:
             return code
     return _run(args)
-
-
-def _remove_outputs(outputs: list[Path], new_dirs: set[Path], child: int) -> None:
-    """After the child was killed: remove its temporaries, and ``reports/`` if it created it (and it
-    is empty)."""
-    for path in outputs:
-        remove_temps(path.parent, path.suffix, pid=child)
-    for folder in new_dirs:
-        try:
-            folder.rmdir()  # only succeeds when empty
-        except OSError:
-            pass
 
 
 if __name__ == "__main__":  # pragma: no cover
