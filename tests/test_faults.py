@@ -206,3 +206,32 @@ def test_sigkill_during_the_pdf_write_then_a_second_run_leaves_no_stray_file(tmp
 
 def _pids(names: list[str]) -> list[str]:
     return [n.split(".")[-2] for n in names]
+
+
+@pytest.mark.parametrize("fails", [True, False], ids=["error path", "success"])
+def test_warnings_never_add_lines_to_an_error(monkeypatch, capsys, fails):
+    """A RuntimeWarning before a refusal is dropped (one line in total); after a success it is shown."""
+    import warnings
+
+    import mavctl.trim
+    from mavctl.errors import TrimError
+
+    class Done:
+        def to_dict(self):
+            return {}
+
+    def warn_then(*a, **k):
+        warnings.warn("divide by zero encountered", RuntimeWarning)
+        if fails:
+            raise TrimError("cannot trim: planted")
+        return Done()
+
+    monkeypatch.setattr(mavctl.trim, "trim", warn_then)
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("default")
+        code = cli.main(["trim", "fruit_fly", "--json"])
+    err = capsys.readouterr().err
+    if fails:
+        assert code == 2 and err.strip().splitlines() == ["mavctl trim: error: cannot trim: planted"] and not shown
+    else:
+        assert code == 0 and [str(w.message) for w in shown] == ["divide by zero encountered"]
