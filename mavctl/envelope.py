@@ -1,0 +1,359 @@
+"""Gust-tolerance envelopes: the largest disturbance a controller survives.
+
+For each family of disturbance — a 1-cosine gust along ±x, ±y, ±z at a fixed duration
+(``gust``) and across durations (``gust_curve``, the envelope curve), a steady wind step
+per axis (``wind_step``) and Dryden-form turbulence (``turbulence``, its intensity) — the
+largest size (peak gust speed, wind speed, turbulence std) at which the run still
+*survives*: the scenario's verdict (:func:`mavctl.metrics.compute_metrics` and
+:func:`mavctl.metrics.verdict`, whatever criteria the scenario has) passes.
+
+The scenarios are the default scenario file's (or a given list's) first ``gust``,
+``wind_step`` and ``turbulence`` entries with their size, direction and duration replaced
+(``dataclasses.replace``), so they keep that file's criteria, start beat and run length
+(a longer gust gets a longer run, keeping the same tail after it).  The search brackets
+the envelope by doubling or halving from the template's size, then bisects until the
+failing size is within ``tolerance`` (relative) of the surviving one.  A controller that
+fails at the smallest size tried (``min_speed_U``) has envelope 0; one that survives the
+largest (``max_speed_U``) is reported at that size with no failing criterion.
+
+Sizes are in U, the mean flapping speed 2ΦnR r̂2, and in m/s.  With ``workers > 1`` the
+points are searched in a process pool; each worker rebuilds the controller from the
+vehicle and spec (small picklable job specs) — the results equal the serial ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Callable, Sequence
+
+from .closed_loop import simulate
+from .controllers import Controller, ControllerSpec, design_for
+from .errors import ArgumentError
+from .metrics import compute_metrics, verdict
+from .plant import InputLimits, Plant, build_plant
+from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
+from .scenarios import load_scenarios
+from .signals import FIDELITIES
+from .vehicle import Vehicle
+
+__all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "add_envelope_parser", "envelope",
+           "format_envelope", "run_envelope_command", "survives"]
+
+#: the disturbance families, in report order
+FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
+#: the world-frame directions of the gusts and wind steps
+DIRECTIONS: dict[str, tuple[float, float, float]] = {
+    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0),
+    "-y": (0.0, -1.0, 0.0), "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0)}
+#: the gust durations of the envelope curve [wingbeats]
+DURATIONS: tuple[float, ...] = (5.0, 10.0, 20.0, 50.0, 100.0)
+#: the default directions of each family ("along" for turbulence: the template's direction)
+_FAMILY_DIRECTIONS = {"gust": tuple(DIRECTIONS), "gust_curve": tuple(DIRECTIONS),
+                      "wind_step": ("+x", "+y", "+z"), "turbulence": ("along",)}
+_KIND = {"gust": GustScenario, "gust_curve": GustScenario, "wind_step": WindStepScenario,
+         "turbulence": TurbulenceScenario}
+
+
+@dataclass(frozen=True)
+class EnvelopePoint:
+    """The envelope of one family, direction, fidelity (and gust duration).
+
+    speed_U / speed_m_per_s : the largest size that survives [U] / [m/s] (0: none tried did)
+    failing_speed_U : the smallest size found failing [U] (None: survived ``max_speed_U``)
+    criterion : the verdict's first failure at ``failing_speed_U`` (None if none failed)
+    duration_beats : the gust's duration [wingbeats] (None for wind steps and turbulence)
+    runs : closed-loop simulations the search took
+    """
+
+    family: str
+    direction: str
+    fidelity: str
+    duration_beats: float | None
+    speed_U: float
+    speed_m_per_s: float
+    failing_speed_U: float | None
+    criterion: str | None
+    runs: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """A controller's envelope: one :class:`EnvelopePoint` per family, direction, fidelity
+    (and duration, for the curve).  U : the vehicle's mean flapping speed [m/s]."""
+
+    controller: str
+    vehicle: str
+    U: float
+    tolerance: float
+    points: tuple[EnvelopePoint, ...]
+
+    def select(self, family: str, fidelity: str = "linear") -> list[EnvelopePoint]:
+        """The points of one family at one fidelity."""
+        return [p for p in self.points if p.family == family and p.fidelity == fidelity]
+
+    def worst(self, family: str = "gust", fidelity: str = "linear") -> EnvelopePoint:
+        """The direction with the smallest envelope (for ``gust``: at the fixed duration)."""
+        pts = self.select(family, fidelity)
+        if not pts:
+            raise ArgumentError(f"the envelope has no {family!r} points at the {fidelity} fidelity")
+        return min(pts, key=lambda p: p.speed_U)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"controller": self.controller, "plant": self.vehicle, "U_m_per_s": self.U,
+                "tolerance": self.tolerance, "entries": [p.to_dict() for p in self.points]}
+
+
+# -- one search --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Point:
+    """What one search is for (picklable)."""
+
+    family: str
+    direction: str
+    fidelity: str
+    duration_beats: float | None
+
+
+@dataclass(frozen=True)
+class _Search:
+    """How to search: tolerance and size limits [U], the template scenarios by family."""
+
+    tolerance: float
+    min_speed_U: float
+    max_speed_U: float
+    templates: dict[str, Scenario]
+
+
+def _templates(scenarios: Sequence[Scenario] | None) -> dict[str, Scenario]:
+    """The first scenario of each needed kind (default: the shipped scenario file)."""
+    scenarios = load_scenarios() if scenarios is None else list(scenarios)
+    out = {}
+    for family, kind in _KIND.items():
+        found = [s for s in scenarios if type(s) is kind]
+        if not found:
+            raise ArgumentError(f"envelope: the scenarios have no '{kind.kind}' entry to build the {family!r} family from")
+        out[family] = found[0]
+    return out
+
+
+def scenario_of(template: Scenario, point: _Point, size_U: float) -> Scenario:
+    """The template with size ``size_U`` [U] and the point's direction and duration."""
+    changes: dict[str, Any] = {"speed": Scaled(size_U, "U"),
+                               "name": f"envelope_{point.family}_{point.direction}_{size_U:.6g}U"}
+    if point.direction in DIRECTIONS:
+        changes["direction"] = DIRECTIONS[point.direction]
+    if point.duration_beats is not None:
+        tail = template.beats - template.start_beat - math.ceil(template.duration_beats)
+        changes["duration_beats"] = point.duration_beats
+        changes["beats"] = max(template.beats, template.start_beat + math.ceil(point.duration_beats) + tail)
+    return replace(template, **changes)
+
+
+def _criterion(failure: Any) -> str:
+    """The name of a verdict failure (a structured record's ``criterion``, else its text)."""
+    return str(getattr(failure, "criterion", failure))
+
+
+def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant) -> tuple[bool, str | None]:
+    """Whether the run of ``scenario`` passes its verdict, and the first failure if not."""
+    run = simulate(controller, scenario, fidelity, plant)
+    v = verdict(compute_metrics(run, plant), run)
+    return v.passed, (None if v.passed else _criterion(v.failures[0]))
+
+
+def _bracket_and_bisect(passes: Callable[[float], tuple[bool, str | None]], start: float,
+                        search: _Search) -> tuple[float, float | None, str | None, int]:
+    """(largest passing size, smallest failing size, its failure, runs): bracket by doubling
+    or halving from ``start``, then bisect until failing ≤ passing × (1 + tolerance)."""
+    runs = 1
+    ok, why = passes(start)
+    lo, hi, crit = (start, None, None) if ok else (None, start, why)
+    while hi is None:
+        if lo >= search.max_speed_U:
+            return lo, None, None, runs
+        s = min(2 * lo, search.max_speed_U)
+        ok, why = passes(s)
+        runs += 1
+        lo, hi, crit = (s, None, None) if ok else (lo, s, why)
+    while lo is None:
+        s = 0.5 * hi
+        if s < search.min_speed_U:
+            return 0.0, hi, crit, runs
+        ok, why = passes(s)
+        runs += 1
+        lo, hi, crit = (s, hi, crit) if ok else (None, s, why)
+    while hi > lo * (1 + search.tolerance):
+        mid = 0.5 * (lo + hi)
+        ok, why = passes(mid)
+        runs += 1
+        lo, hi, crit = (mid, hi, crit) if ok else (lo, mid, why)
+    return lo, hi, crit, runs
+
+
+def _search_point(controller: Any, plant: Plant, point: _Point, search: _Search) -> EnvelopePoint:
+    template = search.templates[point.family]
+    speed, failing, crit, runs = _bracket_and_bisect(
+        lambda s: survives(controller, scenario_of(template, point, s), point.fidelity, plant),
+        min(max(template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.min_speed_U),
+            search.max_speed_U), search)
+    return EnvelopePoint(family=point.family, direction=point.direction, fidelity=point.fidelity,
+                         duration_beats=point.duration_beats, speed_U=speed,
+                         speed_m_per_s=speed * plant.vehicle.mean_flapping_speed, failing_speed_U=failing,
+                         criterion=crit, runs=runs)
+
+
+# -- workers -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Source:
+    """What a worker rebuilds the controller and simulated plant from (small, picklable)."""
+
+    vehicle: Vehicle
+    spec: ControllerSpec
+    method: str
+    inputs: tuple[str, ...]
+    limits: InputLimits
+
+
+_BUILT: dict[bytes, tuple[Controller, Plant]] = {}
+
+
+def _rebuild(source: _Source) -> tuple[Controller, Plant]:
+    """The controller and simulated plant of ``source``, built once per worker process."""
+    key = pickle.dumps(source)
+    if key not in _BUILT:
+        controller = design_for(source.vehicle, source.spec)
+        plant = controller.plant
+        if plant.method != source.method or tuple(plant.inputs) != source.inputs:
+            plant = build_plant(source.vehicle, method=source.method, inputs=source.inputs)
+        _BUILT[key] = (controller, replace(plant, limits=source.limits))
+    return _BUILT[key]
+
+
+def _job(args: tuple[_Source, _Point, _Search]) -> EnvelopePoint:
+    source, point, search = args
+    controller, plant = _rebuild(source)
+    return _search_point(controller, plant, point, search)
+
+
+def _points(families: Sequence[str], fidelities: Sequence[str], duration: float,
+            durations: Sequence[float], directions: Sequence[str] | None) -> list[_Point]:
+    out = []
+    for family in families:
+        dirs = _FAMILY_DIRECTIONS[family] if directions is None or family == "turbulence" else directions
+        durs: Sequence[float | None] = {"gust": (duration,), "gust_curve": durations}.get(family, (None,))
+        out += [_Point(family, d, f, None if t is None else float(t)) for f in fidelities for d in dirs for t in durs]
+    return out
+
+
+def _check(families, fidelities, tolerance, directions, workers, min_speed_U, max_speed_U) -> None:
+    for name, given, allowed in (("family", families, FAMILIES), ("fidelity", fidelities, FIDELITIES),
+                                 ("direction", directions or (), tuple(DIRECTIONS))):
+        bad = [g for g in given if g not in allowed]
+        if bad:
+            raise ArgumentError(f"envelope: {name} {bad[0]!r} is not known (allowed: {', '.join(allowed)})")
+    if not families or not fidelities:
+        raise ArgumentError("envelope: give at least one family and one fidelity")
+    if not (isinstance(tolerance, (int, float)) and 0 < tolerance < 1):
+        raise ArgumentError(f"envelope: tolerance must be in (0, 1) (relative), got {tolerance!r}")
+    if not 0 < min_speed_U < max_speed_U:
+        raise ArgumentError(f"envelope: need 0 < min_speed_U < max_speed_U, got {min_speed_U!r}, {max_speed_U!r}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ArgumentError(f"envelope: workers must be a whole number >= 1, got {workers!r}")
+
+
+def envelope(controller: Controller, families: Sequence[str] | None = None, fidelities: Sequence[str] = ("linear",),
+             *, tolerance: float = 0.02, plant: Plant | None = None, workers: int = 1, duration_beats: float = 20.0,
+             durations: Sequence[float] = DURATIONS, directions: Sequence[str] | None = None,
+             scenarios: Sequence[Scenario] | None = None, min_speed_U: float = 1e-4,
+             max_speed_U: float = 10.0) -> Envelope:
+    """The largest disturbance of each family that ``controller`` survives.
+
+    Parameters
+    ----------
+    controller : Controller — designed from a spec when ``workers > 1`` (workers rebuild it)
+    families : subset of :data:`FAMILIES` (default all)
+    fidelities : subset of :data:`~mavctl.signals.FIDELITIES`
+    tolerance : relative width of the final bracket [-]
+    plant : the simulated plant (default the design plant); e.g. with other input limits
+    workers : processes (1: here)
+    duration_beats : the ``gust`` family's duration; durations : the ``gust_curve``'s [wingbeats]
+    directions : gust and wind-step directions, keys of :data:`DIRECTIONS` (default: ±x, ±y,
+        ±z for gusts, +x, +y, +z for wind steps)
+    scenarios : the templates (default: the shipped scenario file)
+    min_speed_U, max_speed_U : the search's smallest and largest size [U]
+    """
+    families = tuple(FAMILIES if families is None else families)
+    _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U)
+    plant = controller.plant if plant is None else plant
+    search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
+                     templates=_templates(scenarios))
+    points = _points(families, tuple(fidelities), duration_beats, durations, directions)
+    if workers == 1 or len(points) == 1:
+        results = [_search_point(controller, plant, p, search) for p in points]
+    else:
+        if controller.spec is None:
+            raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
+                                "from (workers = 1 runs it here)")
+        source = _Source(vehicle=plant.vehicle, spec=controller.spec, method=plant.method,
+                         inputs=tuple(plant.inputs), limits=plant.limits)
+        with ProcessPoolExecutor(max_workers=min(workers, len(points))) as pool:
+            results = list(pool.map(_job, [(source, p, search) for p in points]))
+    return Envelope(controller=controller.name, vehicle=plant.vehicle.name, U=plant.vehicle.mean_flapping_speed,
+                    tolerance=float(tolerance), points=tuple(results))
+
+
+# -- command line ------------------------------------------------------------------------
+
+def format_envelope(env: Envelope) -> str:
+    """An aligned text table of the envelope."""
+    head = f"{'family':<11} {'direction':<9} {'fidelity':<9} {'beats':>6} {'speed [U]':>10} {'[m/s]':>9}  fails beyond"
+    rows = [f"envelope of {env.controller} on {env.vehicle} (U = {env.U:.4g} m/s, tolerance {env.tolerance:.0%})", head]
+    for p in env.points:
+        beats = "" if p.duration_beats is None else f"{p.duration_beats:g}"
+        rows.append(f"{p.family:<11} {p.direction:<9} {p.fidelity:<9} {beats:>6} {p.speed_U:>10.4g} "
+                    f"{p.speed_m_per_s:>9.4g}  {p.criterion or '(survived the largest size tried)'}")
+    return "\n".join(rows)
+
+
+def add_envelope_parser(sub) -> None:
+    """Register ``mavctl envelope PLANT CONTROLLER_SPEC`` on the CLI's subparsers."""
+    p = sub.add_parser("envelope", help="gust-tolerance envelope: the largest gust, wind and turbulence survived",
+                       description="Design the controller and find, by bracketing and bisection, the largest 1-cosine "
+                                   "gust (±x, ±y, ±z, at 20 beats and across 5–100 beats), steady wind step per axis "
+                                   "and turbulence intensity it survives (the scenario's verdict passes), in U and "
+                                   "m/s, with the criterion that fails just beyond. Exit status 0, 2 for bad input.")
+    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
+    p.add_argument("spec", metavar="CONTROLLER_SPEC", help="bundled controller spec name or path to a spec TOML file")
+    p.add_argument("--fidelity", default="linear", metavar="LIST",
+                   help="comma-separated fidelities: linear (default), averaged, resolved, or all")
+    p.add_argument("--family", action="append", default=None, choices=FAMILIES,
+                   help="disturbance family (repeatable; default all)")
+    p.add_argument("--scenarios", default=None, metavar="FILE",
+                   help="scenario TOML file whose first gust, wind_step and turbulence entries are the templates")
+    p.add_argument("--tolerance", type=float, default=0.02, help="relative tolerance of the bisection (default 0.02)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run_envelope_command)
+
+
+def run_envelope_command(args: argparse.Namespace) -> int:
+    """The ``mavctl envelope`` handler."""
+    from .cli import _finite, _parse_fidelities  # the CLI's own parsing and JSON conventions
+
+    fidelities = _parse_fidelities(args.fidelity)
+    scenarios = load_scenarios(args.scenarios)
+    controller = design_for(args.plant, args.spec)
+    env = envelope(controller, args.family, fidelities, tolerance=args.tolerance, workers=args.workers,
+                   scenarios=scenarios)
+    print(json.dumps(_finite(env.to_dict()), indent=2) if args.json else format_envelope(env))
+    return 0
