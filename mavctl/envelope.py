@@ -42,7 +42,7 @@ from .signals import FIDELITIES
 from .vehicle import Vehicle
 
 __all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "add_envelope_parser", "envelope",
-           "format_envelope", "run_envelope_command", "survives"]
+           "envelope_scenario", "format_envelope", "run_envelope_command", "survives"]
 
 #: the disturbance families, in report order
 FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
@@ -145,7 +145,7 @@ def _templates(scenarios: Sequence[Scenario] | None) -> dict[str, Scenario]:
     return out
 
 
-def scenario_of(template: Scenario, point: _Point, size_U: float) -> Scenario:
+def scenario_of(template: Scenario, point: "_Point | EnvelopePoint", size_U: float) -> Scenario:
     """The template with size ``size_U`` [U] and the point's direction and duration."""
     changes: dict[str, Any] = {"speed": Scaled(size_U, "U"),
                                "name": f"envelope_{point.family}_{point.direction}_{size_U:.6g}U"}
@@ -156,6 +156,12 @@ def scenario_of(template: Scenario, point: _Point, size_U: float) -> Scenario:
         changes["duration_beats"] = point.duration_beats
         changes["beats"] = max(template.beats, template.start_beat + math.ceil(point.duration_beats) + tail)
     return replace(template, **changes)
+
+
+def envelope_scenario(point: EnvelopePoint, size_U: float, scenarios: Sequence[Scenario] | None = None) -> Scenario:
+    """The scenario an envelope search runs for ``point`` at size ``size_U`` [U] (templates:
+    ``scenarios``, default the shipped file) — to re-run a point just inside or beyond it."""
+    return scenario_of(_templates(scenarios)[point.family], point, size_U)
 
 
 def _criterion(failure: Any) -> str:
