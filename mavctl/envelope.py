@@ -31,6 +31,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
+from . import __version__
 from .closed_loop import simulate
 from .controllers import Controller, ControllerSpec, design_for
 from .errors import ArgumentError
@@ -57,6 +58,10 @@ _FAMILY_DIRECTIONS = {"gust": tuple(DIRECTIONS), "gust_curve": tuple(DIRECTIONS)
                       "wind_step": ("+x", "+y", "+z"), "turbulence": ("along",)}
 _KIND = {"gust": GustScenario, "gust_curve": GustScenario, "wind_step": WindStepScenario,
          "turbulence": TurbulenceScenario}
+
+#: the units of the JSON's quantities
+_UNITS = {"speed_U": "U (mean flapping speed)", "speed_m_per_s": "m/s", "failing_speed_U": "U",
+          "duration_beats": "wingbeats", "U_m_per_s": "m/s", "tolerance": "relative"}
 
 
 @dataclass(frozen=True)
@@ -107,8 +112,9 @@ class Envelope:
         return min(pts, key=lambda p: p.speed_U)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"controller": self.controller, "plant": self.vehicle, "U_m_per_s": self.U,
-                "tolerance": self.tolerance, "entries": [p.to_dict() for p in self.points]}
+        return {"mavctl_version": __version__, "schema": 1, "controller": self.controller, "plant": self.vehicle,
+                "U_m_per_s": self.U, "tolerance": self.tolerance, "units": _UNITS,
+                "entries": [p.to_dict() for p in self.points]}
 
 
 # -- one search --------------------------------------------------------------------------

@@ -79,6 +79,7 @@ def test_to_dict_has_one_entry_per_family_direction_fidelity(gust_y):
         ("gust", "+y", "linear"), ("gust", "-y", "linear")]
     for e in d["entries"]:
         assert {"speed_U", "speed_m_per_s", "criterion"} <= set(e)
+    assert d["schema"] == 1 and d["mavctl_version"] and d["units"]["speed_m_per_s"] == "m/s"
     assert gust_y.worst("gust").speed_U == min(e["speed_U"] for e in d["entries"])
 
 
