@@ -42,8 +42,8 @@ from .scenarios import load_scenarios
 from .signals import FIDELITIES
 from .vehicle import Vehicle
 
-__all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "add_envelope_parser", "envelope",
-           "envelope_scenario", "format_envelope", "run_envelope_command", "survives"]
+__all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "envelope", "envelope_scenario",
+           "format_envelope", "run_envelope_command", "survives"]
 
 #: the disturbance families, in report order
 FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
@@ -337,29 +337,10 @@ def format_envelope(env: Envelope) -> str:
     return "\n".join(rows)
 
 
-def add_envelope_parser(sub) -> None:
-    """Register ``mavctl envelope PLANT CONTROLLER_SPEC`` on the CLI's subparsers."""
-    p = sub.add_parser("envelope", help="gust-tolerance envelope: the largest gust, wind and turbulence survived",
-                       description="Design the controller and find, by bracketing and bisection, the largest 1-cosine "
-                                   "gust (±x, ±y, ±z, at 20 beats and across 5–100 beats), steady wind step per axis "
-                                   "and turbulence intensity it survives (the scenario's verdict passes), in U and "
-                                   "m/s, with the criterion that fails just beyond. Exit status 0, 2 for bad input.")
-    p.add_argument("plant", metavar="PLANT", help="bundled vehicle name or path to a vehicle TOML file")
-    p.add_argument("spec", metavar="CONTROLLER_SPEC", help="bundled controller spec name or path to a spec TOML file")
-    p.add_argument("--fidelity", default="linear", metavar="LIST",
-                   help="comma-separated fidelities: linear (default), averaged, resolved, or all")
-    p.add_argument("--family", action="append", default=None, choices=FAMILIES,
-                   help="disturbance family (repeatable; default all)")
-    p.add_argument("--scenarios", default=None, metavar="FILE",
-                   help="scenario TOML file whose first gust, wind_step and turbulence entries are the templates")
-    p.add_argument("--tolerance", type=float, default=0.02, help="relative tolerance of the bisection (default 0.02)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=run_envelope_command)
-
-
 def run_envelope_command(args: argparse.Namespace) -> int:
-    """The ``mavctl envelope`` handler."""
+    """The ``mavctl envelope`` handler: ``args`` has plant, spec, fidelity (comma list or
+    "all"), family (list or None: all), scenarios (file or None), tolerance, workers, json.
+    (The parser lives in :mod:`mavctl.cli`, which must not import this module to print its help.)"""
     from .cli import _finite, _parse_fidelities  # the CLI's own parsing and JSON conventions
 
     fidelities = _parse_fidelities(args.fidelity)

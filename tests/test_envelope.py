@@ -9,8 +9,7 @@ import pytest
 
 from mavctl.closed_loop import open_loop
 from mavctl.controllers import Controller, design_for
-from mavctl.envelope import (FAMILIES, add_envelope_parser, envelope, envelope_scenario, run_envelope_command,
-                             survives)
+from mavctl.envelope import FAMILIES, envelope, envelope_scenario, run_envelope_command, survives
 from mavctl.errors import ArgumentError
 from mavctl.scenario_kinds import GustScenario
 
@@ -115,11 +114,19 @@ def test_workers_need_a_spec(lqr):
 
 
 def test_command_prints_json(capsys):
-    parser = argparse.ArgumentParser()
-    add_envelope_parser(parser.add_subparsers())
-    args = parser.parse_args(["envelope", "fruit_fly", "lqr", "--family", "turbulence", "--json", "--tolerance", "0.1"])
+    args = argparse.Namespace(plant="fruit_fly", spec="lqr", fidelity="linear", family=["turbulence"], scenarios=None,
+                              tolerance=0.1, workers=1, json=True)
     assert run_envelope_command(args) == 0
     d = json.loads(capsys.readouterr().out)
     assert [(e["family"], e["fidelity"]) for e in d["entries"]] == [("turbulence", "linear")]
     assert d["entries"][0]["speed_U"] > 0 and d["entries"][0]["criterion"]
     assert set(FAMILIES) == {"gust", "gust_curve", "wind_step", "turbulence"}
+
+
+def test_text_table(gust_y):
+    from mavctl.envelope import format_envelope
+
+    text = format_envelope(gust_y)
+    p = gust_y.points[0]
+    assert f"{p.speed_U:.4g}" in text and f"{p.speed_m_per_s:.4g}" in text and p.criterion in text
+    assert len(text.splitlines()) == 2 + len(gust_y.points)
