@@ -3,9 +3,10 @@
 The plant P is the controller's design plant (or a given one) with the 12 states as
 outputs — continuous, or zero-order hold at the controller's dt for a discrete design
 (then every response is in the z-domain, z = e^{jωdt}, up to the Nyquist frequency
-π/dt).  The controller C is :meth:`Controller.as_iosystem` (u = C y, with the x, y, z
-integrators as its states under integral action), so the negative-feedback compensator
-is −C.  The loops:
+π/dt).  The controller C is the linear law of :meth:`Controller.as_iosystem` (u = C y, with the
+x, y, z integrators as its states under integral action; for MPC and NMPC the gain of
+their unconstrained law, which they follow while no constraint is active, as in
+:mod:`mavctl.robustness`), so the negative-feedback compensator is −C.  The loops:
 
 - at the plant input, L_i = (−C) P (m × m): for a static law K (sI − A)⁻¹ B;
 - at the plant output, L_o = P (−C) (12 × 12);
@@ -112,7 +113,7 @@ def loop_systems(controller: Controller, plant: Plant | None = None) -> dict[str
     plant = controller.plant if plant is None else plant
     dt = _design_dt(controller, plant)
     P = plant.continuous() if dt is None else plant.discrete(dt)
-    C = controller.as_iosystem()
+    C = Controller.as_iosystem(controller)  # the linear law u = −K x̃ (MPC/NMPC: their unconstrained gain)
     m, n = len(plant.inputs), len(STATES)
     L_i, L_o = (-C) * P, P * (-C)
     I_m, I_n = control.ss([], [], [], np.eye(m), dt or 0), control.ss([], [], [], np.eye(n), dt or 0)

@@ -147,3 +147,12 @@ def test_loop_transfer_singular_values(lqr, evidence):
     z = np.exp(1j * evidence.omega[k] * dt)
     L = np.asarray(lqr.K) @ np.linalg.solve(z * np.eye(len(A)) - A, B)
     np.testing.assert_allclose(evidence.sigma_L_input[k], np.linalg.svd(L, compute_uv=False), rtol=1e-7)
+
+
+def test_mpc_evidence_is_of_its_unconstrained_gain():
+    """MPC's own as_iosystem solves the QP (nonlinear): the evidence uses its linear gain."""
+    mpc = design_for("fruit_fly", "mpc")
+    poles = np.sort_complex(np.asarray(loop_systems(mpc)["closed"].poles()))
+    np.testing.assert_allclose(poles, np.sort_complex(np.asarray(mpc.closed_loop_eigenvalues)), atol=1e-9)
+    ev = frequency_evidence(mpc, omega=default_omega(mpc, points=20))
+    assert ev.dt == mpc.dt and math.isfinite(ev.bandwidth)
