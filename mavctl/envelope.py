@@ -17,7 +17,8 @@ fails at the smallest size tried (``min_speed_U``) has envelope 0; one that surv
 largest (``max_speed_U``) is reported at that size with no failing criterion.
 
 Sizes are in U, the mean flapping speed 2ΦnR r̂2, and in m/s.  With ``workers > 1`` the
-points are searched in a process pool; each worker rebuilds the controller from the
+points are searched in a process pool (or on a Dask cluster given its scheduler
+address, as the Monte Carlo); each worker rebuilds the controller from the
 vehicle and spec (small picklable job specs) — the results equal the serial ones.
 """
 
@@ -231,6 +232,7 @@ class _Source:
 
     vehicle: Vehicle
     spec: ControllerSpec
+    plant_vehicle: Vehicle
     method: str
     inputs: tuple[str, ...]
     limits: InputLimits
@@ -245,8 +247,9 @@ def _rebuild(source: _Source) -> tuple[Controller, Plant]:
     if key not in _BUILT:
         controller = design_for(source.vehicle, source.spec)
         plant = controller.plant
-        if plant.method != source.method or tuple(plant.inputs) != source.inputs:
-            plant = build_plant(source.vehicle, method=source.method, inputs=source.inputs)
+        if (source.plant_vehicle != source.vehicle or plant.method != source.method
+                or tuple(plant.inputs) != source.inputs):
+            plant = build_plant(source.plant_vehicle, method=source.method, inputs=source.inputs)
         _BUILT[key] = (controller, replace(plant, limits=source.limits))
     return _BUILT[key]
 
@@ -255,6 +258,20 @@ def _job(args: tuple[_Source, _Point, _Search]) -> EnvelopePoint:
     source, point, search = args
     controller, plant = _rebuild(source)
     return _search_point(controller, plant, point, search)
+
+
+def _map_jobs(jobs: list, workers: int, scheduler: str | None) -> list[EnvelopePoint]:
+    """The points of ``jobs``, in order: on the Dask cluster at ``scheduler``, else a local pool."""
+    if scheduler is None:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+            return list(pool.map(_job, jobs))
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ArgumentError("envelope: a Dask scheduler was given but dask.distributed is not installed "
+                            "(pip install 'mavctl[dask]')") from None
+    with Client(scheduler) as client:
+        return client.gather(client.map(_job, jobs, pure=False))
 
 
 def _points(families: Sequence[str], fidelities: Sequence[str], duration: float,
@@ -287,7 +304,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
              *, tolerance: float = 0.02, plant: Plant | None = None, workers: int = 1, duration_beats: float = 20.0,
              durations: Sequence[float] = DURATIONS, directions: Sequence[str] | None = None,
              scenarios: Sequence[Scenario] | None = None, min_speed_U: float = 1e-4,
-             max_speed_U: float = 10.0) -> Envelope:
+             max_speed_U: float = 10.0, scheduler: str | None = None) -> Envelope:
     """The largest disturbance of each family that ``controller`` survives.
 
     Parameters
@@ -297,7 +314,8 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     fidelities : subset of :data:`~mavctl.signals.FIDELITIES`
     tolerance : relative width of the final bracket [-]
     plant : the simulated plant (default the design plant); e.g. with other input limits
-    workers : processes (1: here)
+    workers : processes of a local pool (1: here)
+    scheduler : address of a Dask scheduler (e.g. "tcp://10.0.0.5:8786"): search the points there
     duration_beats : the ``gust`` family's duration; durations : the ``gust_curve``'s [wingbeats]
     directions : gust and wind-step directions, keys of :data:`DIRECTIONS` (default: ±x, ±y,
         ±z for gusts, +x, +y, +z for wind steps)
@@ -310,16 +328,15 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
                      templates=_templates(scenarios))
     points = _points(families, tuple(fidelities), duration_beats, durations, directions)
-    if workers == 1 or len(points) == 1:
+    if scheduler is None and (workers == 1 or len(points) == 1):
         results = [_search_point(controller, plant, p, search) for p in points]
     else:
         if controller.spec is None:
             raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
                                 "from (workers = 1 runs it here)")
-        source = _Source(vehicle=plant.vehicle, spec=controller.spec, method=plant.method,
-                         inputs=tuple(plant.inputs), limits=plant.limits)
-        with ProcessPoolExecutor(max_workers=min(workers, len(points))) as pool:
-            results = list(pool.map(_job, [(source, p, search) for p in points]))
+        source = _Source(vehicle=controller.plant.vehicle, spec=controller.spec, plant_vehicle=plant.vehicle,
+                         method=plant.method, inputs=tuple(plant.inputs), limits=plant.limits)
+        results = _map_jobs([(source, p, search) for p in points], workers, scheduler)
     return Envelope(controller=controller.name, vehicle=plant.vehicle.name, U=plant.vehicle.mean_flapping_speed,
                     tolerance=float(tolerance), points=tuple(results))
 
@@ -339,7 +356,8 @@ def format_envelope(env: Envelope) -> str:
 
 def run_envelope_command(args: argparse.Namespace) -> int:
     """The ``mavctl envelope`` handler: ``args`` has plant, spec, fidelity (comma list or
-    "all"), family (list or None: all), scenarios (file or None), tolerance, workers, json.
+    "all"), family (list or None: all), scenarios (file or None), tolerance, workers, scheduler
+    (address or None), json.
     (The parser lives in :mod:`mavctl.cli`, which must not import this module to print its help.)"""
     from .cli import _finite, _parse_fidelities  # the CLI's own parsing and JSON conventions
 
@@ -347,6 +365,6 @@ def run_envelope_command(args: argparse.Namespace) -> int:
     scenarios = load_scenarios(args.scenarios)
     controller = design_for(args.plant, args.spec)
     env = envelope(controller, args.family, fidelities, tolerance=args.tolerance, workers=args.workers,
-                   scenarios=scenarios)
+                   scenarios=scenarios, scheduler=getattr(args, "scheduler", None))
     print(json.dumps(_finite(env.to_dict()), indent=2) if args.json else format_envelope(env))
     return 0

@@ -64,6 +64,7 @@ def test_open_loop_envelope_is_zero(lqr):
     assert p.criterion and p.failing_speed_U is not None and p.failing_speed_U < 2e-4
 
 
+@pytest.mark.slow
 def test_serial_equals_parallel(lqr):
     """Workers rebuild the controller from the vehicle and spec: the same points."""
     kw = dict(families=("gust", "wind_step"), directions=("+z",), tolerance=0.05)
@@ -130,3 +131,15 @@ def test_text_table(gust_y):
     p = gust_y.points[0]
     assert f"{p.speed_U:.4g}" in text and f"{p.speed_m_per_s:.4g}" in text and p.criterion in text
     assert len(text.splitlines()) == 2 + len(gust_y.points)
+
+
+@pytest.mark.slow
+def test_dask_cluster_equals_serial(lqr):
+    """The points leave the machine through a Dask scheduler and come back identical."""
+    distributed = pytest.importorskip("distributed")
+    kw = dict(families=("wind_step",), directions=("+x", "+z"), tolerance=0.05)
+    serial = envelope(lqr, **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        remote = envelope(lqr, scheduler=cluster.scheduler_address, **kw)
+    assert remote.to_dict() == serial.to_dict()
