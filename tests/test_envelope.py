@@ -66,8 +66,11 @@ def test_open_loop_envelope_is_zero(lqr):
 
 @pytest.mark.slow
 def test_serial_equals_parallel(lqr):
-    """Workers rebuild the controller from the vehicle and spec: the same points."""
-    kw = dict(families=("gust", "wind_step"), directions=("+z",), tolerance=0.05)
+    """Workers rebuild the controller from the vehicle and spec, and the simulated plant with
+    its limits: the same points."""
+    lim = lqr.plant.limits
+    small = dataclasses.replace(lqr.plant, limits=dataclasses.replace(lim, lower=0.8 * lim.lower, upper=0.8 * lim.upper))
+    kw = dict(families=("gust", "wind_step"), directions=("+z",), tolerance=0.05, plant=small)
     serial = envelope(lqr, **kw)
     parallel = envelope(lqr, workers=2, **kw)
     assert serial.to_dict() == parallel.to_dict()
