@@ -140,14 +140,16 @@ class _Search:
     templates: dict[str, Scenario]
 
 
-def _templates(scenarios: Sequence[Scenario] | None) -> dict[str, Scenario]:
-    """The first scenario of each needed kind (default: the shipped scenario file)."""
+def _templates(scenarios: Sequence[Scenario] | None, families: Sequence[str]) -> dict[str, Scenario]:
+    """The first scenario of the kind of each family (default: the shipped scenario file)."""
     scenarios = load_scenarios() if scenarios is None else list(scenarios)
     out = {}
-    for family, kind in _KIND.items():
+    for family in families:
+        kind = _KIND[family]
         found = [s for s in scenarios if type(s) is kind]
         if not found:
-            raise ArgumentError(f"envelope: the scenarios have no '{kind.kind}' entry to build the {family!r} family from")
+            raise ArgumentError(f"envelope: the scenarios have no '{kind.kind}' entry to build the {family!r} "
+                                "family from")
         out[family] = found[0]
     return out
 
@@ -168,7 +170,7 @@ def scenario_of(template: Scenario, point: "_Point | EnvelopePoint", size_U: flo
 def envelope_scenario(point: EnvelopePoint, size_U: float, scenarios: Sequence[Scenario] | None = None) -> Scenario:
     """The scenario an envelope search runs for ``point`` at size ``size_U`` [U] (templates:
     ``scenarios``, default the shipped file) — to re-run a point just inside or beyond it."""
-    return scenario_of(_templates(scenarios)[point.family], point, size_U)
+    return scenario_of(_templates(scenarios, (point.family,))[point.family], point, size_U)
 
 
 def _criterion(failure: Any) -> str:
@@ -326,7 +328,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U)
     plant = controller.plant if plant is None else plant
     search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                     templates=_templates(scenarios))
+                     templates=_templates(scenarios, families))
     points = _points(families, tuple(fidelities), duration_beats, durations, directions)
     if scheduler is None and (workers == 1 or len(points) == 1):
         results = [_search_point(controller, plant, p, search) for p in points]

@@ -192,7 +192,8 @@ def format_frequency(ev: FrequencyEvidence) -> str:
     lines = [f"frequency evidence of {ev.controller} ({'z' if ev.dt is not None else 's'}-domain)",
              f"bandwidth {_g4(ev.bandwidth)} rad/s (from {ev.bandwidth_from or 'neither S nor T'}); "
              f"S: {_g4(ev.bandwidth_S)} rad/s, T: {_g4(ev.bandwidth_T)} rad/s",
-             f"peak |S_i| {_g4(float(ev.sigma_S_input[:, 0].max()))}, peak |T_i| {_g4(float(ev.sigma_T_input[:, 0].max()))}",
+             f"peak |S_i| {_g4(float(ev.sigma_S_input[:, 0].max()))}, "
+             f"peak |T_i| {_g4(float(ev.sigma_T_input[:, 0].max()))}",
              f"disk margin {_g4(m.disk_margin)} (gain ×{_g4(m.disk_gain_margin)}, phase {_g4(m.disk_phase_margin)}°) "
              f"at {_g4(m.disk_margin_frequency)} rad/s"]
     for name, loop in m.loops.items():

@@ -69,7 +69,8 @@ def test_serial_equals_parallel(lqr):
     """Workers rebuild the controller from the vehicle and spec, and the simulated plant with
     its limits: the same points."""
     lim = lqr.plant.limits
-    small = dataclasses.replace(lqr.plant, limits=dataclasses.replace(lim, lower=0.8 * lim.lower, upper=0.8 * lim.upper))
+    small = dataclasses.replace(lqr.plant, limits=dataclasses.replace(lim, lower=0.8 * lim.lower,
+                                                                      upper=0.8 * lim.upper))
     kw = dict(families=("gust", "wind_step"), directions=("+z",), tolerance=0.05, plant=small)
     serial = envelope(lqr, **kw)
     parallel = envelope(lqr, workers=2, **kw)
@@ -146,3 +147,13 @@ def test_dask_cluster_equals_serial(lqr):
                                   silence_logs=40) as cluster:
         remote = envelope(lqr, scheduler=cluster.scheduler_address, **kw)
     assert remote.to_dict() == serial.to_dict()
+
+
+def test_templates_must_exist(lqr):
+    """A scenario list without a turbulence entry cannot build the turbulence family."""
+    from mavctl.scenarios import load_scenarios
+
+    only_gusts = [s for s in load_scenarios() if isinstance(s, GustScenario)]
+    with pytest.raises(ArgumentError, match="no 'turbulence' entry"):
+        envelope(lqr, ("gust", "turbulence"), scenarios=only_gusts)
+    assert envelope(lqr, ("gust",), directions=("+x",), tolerance=0.5, scenarios=only_gusts).points[0].speed_U > 0
