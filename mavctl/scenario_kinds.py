@@ -70,6 +70,8 @@ class Criteria:
     max_saturation_fraction : float — largest share of beats with any input saturated [-]
     input_excess : float — the commanded input may exceed its limit by at most this share
         of the limit [-] (0: never saturate)
+    max_fallback_share : float — largest share of the controller's samples in which an MPC or
+        NMPC fell back from its solver's answer (:attr:`mavctl.closed_loop.Run.fallbacks`) [-]
     """
 
     attitude_limit: float = 30 * DEG
@@ -77,6 +79,7 @@ class Criteria:
     settle_tolerance: float = 0.1
     max_saturation_fraction: float = 0.25
     input_excess: float = 1.0
+    max_fallback_share: float = 0.05
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -17,7 +17,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ._schema import UNITS, Number, Quantity, String, Validator, in_range, nonnegative, positive
+from ._schema import (UNITS, Number, Quantity, String, Validator, identifier, in_range, nonnegative, positive,
+                      shown)
 from . import _files
 from .errors import SpecFileError
 from .scales import DEG
@@ -25,7 +26,7 @@ from .scenario_kinds import (KINDS, SCENARIO_KINDS, Criteria, GustScenario, Head
                              InitialScenario, ModeScenario, PositionStepScenario, Scaled, Scenario,
                              TurbulenceScenario, WindStepScenario, mode_perturbation)
 from .signals import STATES
-from .turbulence import dryden_turbulence
+from .turbulence import TAU_RANGE, dryden_turbulence
 
 __all__ = ["KINDS", "SCENARIO_KINDS", "Criteria", "GustScenario", "HeadingStepScenario", "InitialScenario",
            "ModeScenario", "PositionStepScenario", "Scaled", "Scenario", "TurbulenceScenario", "WindStepScenario",
@@ -39,10 +40,11 @@ _CRITERIA = {
     "settle_tolerance": Number(required=False, default=0.1, check=positive),
     "max_saturation_fraction": Number(required=False, default=0.25, check=in_range(0.0, 1.0)),
     "input_excess": Number(required=False, default=1.0, check=nonnegative),
+    "max_fallback_share": Number(required=False, default=0.05, check=in_range(0.0, 1.0)),
 }
 
 _SCENARIO_KEYS = {
-    "name": String(),
+    "name": String(check=identifier),
     "kind": String(choices=KINDS),
     "description": String(required=False, default=""),
     "beats": Number(integer=True, check=in_range(1, 100000)),
@@ -50,39 +52,68 @@ _SCENARIO_KEYS = {
     "mode": Number(required=False, default=None, integer=True, check=in_range(1, 6)),
     "axis": String(required=False, default=None, choices=("x", "y", "z")),
     "start_beat": Number(required=False, default=10, integer=True, check=in_range(0, 100000)),
-    "duration_beats": Number(required=False, default=20.0, check=positive),
-    "correlation_beats": Number(required=False, default=20.0, check=positive),
+    "duration_beats": Number(required=False, default=20.0, check=in_range(0.5, 100000)),
+    "correlation_beats": Number(required=False, default=20.0, check=in_range(*TAU_RANGE)),
     "seed": Number(required=False, default=0, integer=True, check=in_range(0, 2**63 - 1)),
 }
 
-#: keys holding a value with a unit that may be relative to the vehicle, and the units allowed
-_SCALED_KEYS = {"amplitude": ("angle", "length", "speed", "angular_rate"), "distance": ("length",),
-                "speed": ("speed",)}
+#: the kind of quantity of each state: a perturbation of it is given in that kind's units
+STATE_QUANTITIES: dict[str, str] = {
+    **dict.fromkeys(("u", "v", "w"), "speed"), **dict.fromkeys(("p", "q", "r"), "angular_rate"),
+    **dict.fromkeys(("phi_b", "theta_b", "psi_b"), "angle"), **dict.fromkeys(("x", "y", "z"), "length")}
+#: units relative to the vehicle: speeds × U, lengths × R
 _RELATIVE = {"length": "R", "speed": "U"}
+#: largest |value| of a scaled key, per kind of quantity: in the relative unit (× U, × R) for speeds and
+#: lengths, else SI; with the unit shown in the message
+_BOUNDS: dict[str, tuple[float, str]] = {"speed": (10.0, "U"), "length": (1e4, "R"), "angle": (math.pi / 2, "rad"),
+                                         "heading": (math.pi, "rad"), "angular_rate": (1e4, "rad/s"),
+                                         "ratio": (1.0, "-")}
+#: rough largest U [m/s] and R [m] of a vehicle, to bound a speed or length given in SI
+_SI_SCALE = {"speed": 10.0, "length": 0.2}
 
 
-def _parse_scaled(v: Validator, raw: Any, name: str, kinds: tuple[str, ...]) -> Scaled:
-    allowed: dict[str, tuple[float, str]] = {}
-    for kind in kinds:
-        for unit, factor in UNITS[kind].items():
-            allowed[unit] = (factor, "SI")
-        if kind in _RELATIVE:
-            allowed[_RELATIVE[kind]] = (1.0, _RELATIVE[kind])
-    if "angle" in kinds or "angular_rate" in kinds:
+def _quantity_of(key: str, d: dict[str, Any]) -> str:
+    """The kind of quantity of the scaled ``key`` of a scenario entry ``d`` (its plain keys, validated)."""
+    if key == "speed":
+        return "speed"
+    if key == "distance":
+        return "length"
+    if d["kind"] == "initial":
+        return STATE_QUANTITIES.get(d["state"], "angle") if d["state"] else "angle"
+    if d["kind"] == "mode":
+        return "ratio" if d["mode"] == 3 else "angle"       # mode 3: w/U; else the mode's attitude angle
+    return "heading" if d["kind"] == "heading_step" else "angle"
+
+
+def _parse_scaled(v: Validator, raw: Any, name: str, quantity: str) -> Scaled:
+    """A ``{ value, unit }`` of the given kind of quantity (:func:`_quantity_of`), bounded by :data:`_BOUNDS`."""
+    kind = {"heading": "angle", "ratio": None}.get(quantity, quantity)
+    allowed: dict[str, tuple[float, str]] = {u: (f, "SI") for u, f in UNITS[kind].items()} if kind else {}
+    if kind in _RELATIVE:
+        allowed[_RELATIVE[kind]] = (1.0, _RELATIVE[kind])
+    if quantity == "ratio":
         allowed["-"] = (1.0, "SI")
+    what = {"ratio": "w/U (mode 3)", "heading": "angle", "angular_rate": "angular rate"}.get(quantity, quantity)
     if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
         v.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} with unit one of {', '.join(allowed)}; "
-                     f"got {raw!r}")
+                     f"got {shown(raw)}")
     value, unit = raw["value"], raw["unit"]
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        v.fail(name, f"value: expected a finite number, got {value!r}")
+        v.fail(name, f"value: expected a finite number, got {shown(value)}")
     if unit not in allowed:
-        v.fail(name, f"unit {unit!r} is not allowed here (allowed: {', '.join(allowed)})")
+        v.fail(name, f"unit {shown(unit)} is not allowed here: a {what} (allowed: {', '.join(allowed)})")
     factor, rel = allowed[unit]
+    limit, shown_unit = _BOUNDS[quantity]
+    relative = abs(value) * factor / (_SI_SCALE[kind] if rel == "SI" and kind in _SI_SCALE else 1.0)
+    if relative > limit:
+        v.fail(name, f"{shown(value)} {unit} is out of range: |{what}| must be at most {limit:g} {shown_unit}"
+                     + (f" (about {limit * _SI_SCALE[kind]:g} {'m/s' if kind == 'speed' else 'm'})"
+                        if kind in _SI_SCALE else ""))
     return Scaled(float(value) * factor, rel)
 
 
-_EXTRA_KEYS = ("amplitude", "distance", "speed", "direction", "criteria")
+_SCALED_KEYS = ("amplitude", "distance", "speed")
+_EXTRA_KEYS = (*_SCALED_KEYS, "direction", "criteria")
 
 
 def _table_with_extras(v: Validator, raw: dict, where: str) -> dict:
@@ -122,7 +153,7 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
         names.add(d["name"])
         crit = v.table(crit_raw, {k: replace(s, default=defaults[k]) for k, s in _CRITERIA.items()},
                        f"{where}.criteria")
-        vals = {k: _parse_scaled(v, val, f"{where}.{k}", _SCALED_KEYS[k]) for k, val in scaled.items()}
+        vals = {k: _parse_scaled(v, val, f"{where}.{k}", _quantity_of(k, d)) for k, val in scaled.items()}
         if direction is not None:
             if (not isinstance(direction, list) or len(direction) != 3
                     or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in direction)
@@ -140,7 +171,7 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
         criteria = Criteria(attitude_limit=crit["attitude_limit"], settle_wingbeats=settle,
                             settle_tolerance=crit["settle_tolerance"],
                             max_saturation_fraction=crit["max_saturation_fraction"],
-                            input_excess=crit["input_excess"])
+                            input_excess=crit["input_excess"], max_fallback_share=crit["max_fallback_share"])
         common = {"name": d["name"], "beats": d["beats"], "description": d["description"], "criteria": criteria}
         out.append(cls.from_table(common, values))
     return out

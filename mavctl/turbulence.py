@@ -15,6 +15,12 @@ import math
 import numpy as np
 import scipy.linalg
 
+from .errors import ArgumentError
+
+#: the correlation times τ the filters are discretised for [wingbeats]: below half a beat the
+#: one-beat discretisation (and the beat-frozen wind) means nothing, above it the series is constant
+TAU_RANGE: tuple[float, float] = (0.5, 100000.0)
+
 
 def _shaping_filters(tau: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """(A, B, C) of the along-wind and cross-wind Dryden shapes with time constant τ [beats]."""
@@ -40,6 +46,11 @@ def dryden_turbulence(beats: int, sigma: float, tau: float, seed: int) -> np.nda
     intensity σ is the standard deviation of every component.  Starts in the stationary
     distribution.
     """
+    lo, hi = TAU_RANGE
+    if not (isinstance(tau, (int, float)) and lo <= tau <= hi):
+        raise ArgumentError(f"turbulence correlation time {tau!r} wingbeats is out of range [{lo:g}, {hi:g}]")
+    if not (isinstance(sigma, (int, float)) and math.isfinite(sigma) and sigma >= 0):
+        raise ArgumentError(f"turbulence intensity must be a finite number >= 0 m/s, got {sigma!r}")
     rng = np.random.default_rng(seed)
     out = np.zeros((beats, 3))
     for c, (A, B, C) in enumerate(_shaping_filters(tau)):

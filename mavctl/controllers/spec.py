@@ -21,13 +21,26 @@ from pathlib import Path
 from typing import Any
 
 from .. import _files
-from .._schema import Bool, Number, Quantity, String, Table, Validator, in_range, positive
+from .._schema import Bool, Number, Quantity, String, Table, Validator, identifier, in_range, positive
 from ..errors import SpecFileError
 from ..scales import DEG
 
 TYPES: tuple[str, ...] = ("lqr", "pole_placement", "mpc", "nmpc")
 
 _positive_number = lambda default, doc="": Number(required=False, default=default, check=positive, doc=doc)  # noqa: E731
+
+#: how far a Bryson weight may be from its default (both ways): Q and R stay representable
+#: and well conditioned (entries within 1e±12 of the default's)
+WEIGHT_RANGE: float = 1e6
+
+
+def _weight(default: float, doc: str = "", angle: bool = False) -> Number | Quantity:
+    """A Bryson excursion within ``WEIGHT_RANGE`` of its default either way (angles given with a unit)."""
+    lo, hi = default / WEIGHT_RANGE, default * WEIGHT_RANGE
+    if angle:
+        return Quantity("angle", required=False, default=default, check=in_range(lo, hi, unit="deg", scale=DEG))
+    return Number(required=False, default=default, check=in_range(lo, hi), doc=doc)
+
 
 _AXIS = {
     "damping_ratio": Number(required=False, default=0.7, check=in_range(0.0, 1.0, lo_open=True),
@@ -46,7 +59,7 @@ _AXIS = {
 
 SCHEMA: dict[str, Any] = {
     "schema": Number(required=False, default=1, integer=True, check=lambda v: None if v == 1 else "must be 1"),
-    "name": String(),
+    "name": String(check=identifier),
     "type": String(choices=TYPES),
     "description": String(required=False, default=""),
     "time": String(required=False, default="discrete", choices=("discrete", "continuous")),
@@ -56,13 +69,13 @@ SCHEMA: dict[str, Any] = {
                            doc="where the design plant's A comes from"),
     "integral_action": Bool(required=False, default=False, doc="integrate the position error (x, y, z)"),
     "weights": Table({
-        "velocity": _positive_number(0.1, "largest velocity excursion, × U"),
-        "rate": _positive_number(0.05, "largest body rate, rad per wingbeat"),
-        "attitude": Quantity("angle", required=False, default=10 * DEG, check=positive),
-        "heading": Quantity("angle", required=False, default=20 * DEG, check=positive),
-        "position": _positive_number(1.0, "largest position error, × R"),
-        "position_integral": _positive_number(20.0, "largest integrated position error, × R × wingbeats"),
-        "input": _positive_number(0.5, "largest input, × the actuator's half range"),
+        "velocity": _weight(0.1, "largest velocity excursion, × U"),
+        "rate": _weight(0.05, "largest body rate, rad per wingbeat"),
+        "attitude": _weight(10 * DEG, angle=True),
+        "heading": _weight(20 * DEG, angle=True),
+        "position": _weight(1.0, "largest position error, × R"),
+        "position_integral": _weight(20.0, "largest integrated position error, × R × wingbeats"),
+        "input": _weight(0.5, "largest input, × the actuator's half range"),
     }, required=False),
     "poles": Table({
         "placement": String(required=False, default="specification", choices=("specification", "direct")),
