@@ -20,15 +20,15 @@ Any object with ``inputs`` (names), ``dt`` (sample time [s], or None for one win
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .controllers.base import Controller, Design
+from .controllers.base import Controller, Design, state_problem
 from .errors import ArgumentError
 from .plant import Plant
-from .scales import noise_scales
+from .scales import noise_scales, state_scales
 from .scenarios import Scenario
 from .signals import FIDELITIES, STATE_INDEX, STATES
 from .simulators import stepper
@@ -63,10 +63,14 @@ class Run:
     u_command : (K, m) — controller outputs;  u : (K, m) — inputs applied after saturation
     saturated : (K,) bool — any input at its range or rate limit
     reference : (K+1, 12); wind : (K, 3) world frame [m/s]
-    diverged : bool — the attitude passed 90° or the state became non-finite
+    diverged : bool — the attitude passed 90°, or the state became non-finite or passed
+        :data:`mavctl.controllers.base.STATE_LIMIT` × its scale; ``divergence`` says which, and when
     inputs : names of the m inputs
     sample_wingbeats : the controller sampled every this many beats
     options : the SimulationOptions of the run (input delay, sensor noise, seed)
+    samples : how many times the controller ran
+    fallbacks : samples in which the controller fell back from its solver's answer, per kind
+        (the controller's ``fallback_counts``; empty for a linear law)
     """
 
     scenario: Scenario
@@ -84,6 +88,14 @@ class Run:
     inputs: tuple[str, ...]
     sample_wingbeats: int = 1
     options: SimulationOptions = SimulationOptions()
+    samples: int = 0
+    fallbacks: dict[str, int] = field(default_factory=dict)
+    divergence: str | None = None
+
+    @property
+    def fallback_share(self) -> float:
+        """Share of the controller's samples that fell back [-] (0 for a run without samples)."""
+        return sum(self.fallbacks.values()) / self.samples if self.samples else 0.0
 
 
 def _simulated_plant(controller: Any, plant: Plant | None) -> Plant:
@@ -148,12 +160,15 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
     held = np.zeros(m)
     previous = np.zeros(m)   # the input applied in the previous beat (trim = 0)
     pending = np.zeros(m)    # for the one-beat delay
-    diverged = False
-    for k in range(K):
+    bounds = state_scales(v, plant.flap_frequency)
+    divergence = _divergence(x[0], bounds, 0)
+    samples = 0
+    for k in range(K if divergence is None else 0):
         if k % every == 0:
             measured = x[k] + (options.sensor_noise * scales * rng.standard_normal(len(STATES))
                                if options.sensor_noise > 0 else 0.0)
             held = np.asarray(controller.step(measured, refs[k]), dtype=float)
+            samples += 1
         u_cmd[k] = held
         wanted = pending if options.input_delay else held
         pending = held
@@ -164,14 +179,24 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
         previous = u
         x_next, xm = step(x[k], u, wind[k])
         x_mean[k] = xm
-        if not np.all(np.isfinite(x_next)) or np.abs(x_next[_ATTITUDE]).max() > np.pi / 2:
-            diverged = True
+        divergence = _divergence(x_next, bounds, k + 1)
+        if divergence:
             break
         x[k + 1] = x_next
     return Run(scenario=scenario, fidelity=fidelity, controller=_name(controller),
                t=np.arange(K + 1) * dt, x=x, x_mean=x_mean, u_command=u_cmd, u=u_app, saturated=sat,
-               reference=refs, wind=wind, diverged=diverged, inputs=tuple(plant.inputs),
-               sample_wingbeats=every, options=options)
+               reference=refs, wind=wind, diverged=divergence is not None, inputs=tuple(plant.inputs),
+               sample_wingbeats=every, options=options, samples=samples,
+               fallbacks=dict(getattr(controller, "fallback_counts", {})), divergence=divergence)
+
+
+def _divergence(x: np.ndarray, scales: np.ndarray, beat: int) -> str | None:
+    """Why the state ``x`` at ``beat`` ends a run — non-finite, beyond ``STATE_LIMIT`` × its
+    scale (``scales``), or an attitude past 90° — or None."""
+    problem = state_problem(x, scales)
+    if problem is None and np.abs(x[_ATTITUDE]).max() > np.pi / 2:
+        problem = f"the attitude reached {np.degrees(np.abs(x[_ATTITUDE]).max()):.0f}° (past 90°)"
+    return None if problem is None else f"at beat {beat}: {problem}"
 
 
 def open_loop(plant: Plant) -> Controller:

@@ -12,7 +12,7 @@ disturbance onset.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,7 +39,9 @@ class Metrics:
     saturation_fraction : share of beats with any input at a range or rate limit [-]
     final_error : normalised error at the end [-]
     final_position_error : distance from the command at the end [m]
-    diverged : bool
+    diverged : bool;  divergence : why and when it diverged (None if it did not)
+    fallback_share : share of the controller's samples that fell back from its solver [-]
+    fallbacks : those samples per fallback kind (empty for a linear law)
     """
 
     peak_attitude: float
@@ -54,6 +56,9 @@ class Metrics:
     final_error: float
     final_position_error: float
     diverged: bool
+    divergence: str | None = None
+    fallback_share: float = 0.0
+    fallbacks: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -117,7 +122,8 @@ def compute_metrics(run: Run, plant: Plant) -> Metrics:
     return Metrics(peak_attitude=peak_att, peak_position_deviation=peak_pos, settling_beats=settling,
                    settling_time=None if settling is None else settling * plant.dt, overshoot=overshoot,
                    peak_input=peak_in, rms_input=rms_in, peak_command=peak_cmd, saturation_fraction=sat,
-                   final_error=final, final_position_error=final_pos, diverged=run.diverged)
+                   final_error=final, final_position_error=final_pos, diverged=run.diverged,
+                   divergence=run.divergence, fallback_share=run.fallback_share, fallbacks=dict(run.fallbacks))
 
 
 def verdict(metrics: Metrics, run: Run) -> Verdict:
@@ -125,7 +131,7 @@ def verdict(metrics: Metrics, run: Run) -> Verdict:
     c = run.scenario.criteria
     fails = []
     if metrics.diverged:
-        fails.append("diverged (attitude passed 90° or the state became non-finite)")
+        fails.append(f"diverged ({metrics.divergence or 'attitude passed 90° or the state became non-finite'})")
     if metrics.peak_attitude > c.attitude_limit:
         fails.append(f"peak attitude {math.degrees(metrics.peak_attitude):.1f}° > {math.degrees(c.attitude_limit):.1f}°")
     if c.settle_wingbeats is not None:
@@ -137,6 +143,10 @@ def verdict(metrics: Metrics, run: Run) -> Verdict:
         fails.append(f"inputs saturated in {metrics.saturation_fraction:.0%} of beats > {c.max_saturation_fraction:.0%}")
     if metrics.peak_command > 1.0 + c.input_excess:
         fails.append(f"commanded input reached {metrics.peak_command:.2f}× its limit > {1 + c.input_excess:.2f}×")
+    if metrics.fallback_share > c.max_fallback_share:
+        kinds = ", ".join(f"{n} {kind}" for kind, n in metrics.fallbacks.items())
+        fails.append(f"the controller fell back in {metrics.fallback_share:.1%} of its samples ({kinds}) > "
+                     f"max_fallback_share {c.max_fallback_share:.1%}")
     return Verdict(passed=not fails, failures=tuple(fails))
 
 

@@ -29,6 +29,26 @@ INTEGRATED: tuple[str, ...] = ("x", "y", "z")
 _INTEGRATED_INDEX = np.array([STATES.index(s) for s in INTEGRATED])
 _IX, _IY, _IPSI = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
 
+#: the largest |state| (and |reference|) a controller takes, in multiples of each state's scale
+#: (:func:`mavctl.scales.state_scales`: U, n, 1 rad, R): far beyond any flight, well inside what the
+#: solvers' arithmetic carries (OSQP's infinity is 1e30); the closed loop calls a run that passes it diverged
+STATE_LIMIT: float = 1e6
+
+
+def state_problem(x: np.ndarray, scales: np.ndarray) -> str | None:
+    """Why the 12-state ``x`` [SI] is not one a controller can take — a non-finite entry, or one
+    beyond :data:`STATE_LIMIT` × ``scales`` — or None."""
+    x = np.asarray(x, dtype=float)
+    bad = ~np.isfinite(x)
+    if bad.any():
+        i = int(np.argmax(bad))
+        return f"{STATES[i]} = {x[i]!r} is not finite"
+    over = np.abs(x) > STATE_LIMIT * scales
+    if over.any():
+        i = int(np.argmax(over))
+        return f"{STATES[i]} = {x[i]:.3g} is beyond {STATE_LIMIT:g} × its scale ({scales[i]:.3g})"
+    return None
+
 
 @runtime_checkable
 class ControlLaw(Protocol):
@@ -249,9 +269,22 @@ class Controller:
         """Runtime counters (none for a linear law)."""
         return {}
 
+    @property
+    def fallback_counts(self) -> dict[str, int]:
+        """Samples since :meth:`reset` in which the law fell back from its solver's answer, per
+        kind ("relaxed (primal infeasible)", "LQR (Maximum_Iterations_Exceeded)", …): a new dict;
+        empty for a linear law, which has no solver."""
+        return dict(self._fallback_kinds)
+
+    def _count_fallback(self, kind: str) -> None:
+        """Count one sample that fell back, of ``kind`` (see :attr:`fallback_counts`)."""
+        self._fallback_kinds[kind] = self._fallback_kinds.get(kind, 0) + 1
+
     def reset(self) -> None:
         """Clear internal state (integrators, warm starts, previous input)."""
         self._xi = np.zeros(len(INTEGRATED))
+        self._fallback_kinds: dict[str, int] = {}
+        self._state_scales = state_scales(self.plant.vehicle, self.plant.flap_frequency)
 
     def _augmented_error(self, x: np.ndarray, reference: np.ndarray | None,
                          xi: np.ndarray | None = None) -> np.ndarray:
@@ -260,9 +293,15 @@ class Controller:
         linearised about ψ_b = 0 — means the same at any heading; with the integrators ``xi``
         (default: the controller's) appended under integral action."""
         x = np.asarray(x, dtype=float)
-        if x.shape != (len(STATES),):
-            raise ValueError(f"state must have {len(STATES)} entries ({' '.join(STATES)}), got shape {x.shape}")
-        e = x - (np.zeros(len(STATES)) if reference is None else np.asarray(reference, dtype=float))
+        ref = np.zeros(len(STATES)) if reference is None else np.asarray(reference, dtype=float)
+        for what, v in (("state", x), ("reference", ref)):
+            if v.shape != (len(STATES),):
+                raise ArgumentError(f"{what} must have {len(STATES)} entries ({' '.join(STATES)}), got shape {v.shape}")
+            problem = state_problem(v, self._state_scales)
+            if problem:
+                raise ArgumentError(f"controller {self.name!r}: {what} {problem}: a controller takes finite states "
+                                    f"within {STATE_LIMIT:g} × their scales")
+        e = x - ref
         e[_IPSI] = wrap_angle(e[_IPSI])
         e[_IX], e[_IY] = to_heading_frame(e[_IX], e[_IY], x[_IPSI])
         return np.concatenate([e, self._xi if xi is None else xi]) if self.integral else e

@@ -48,7 +48,8 @@ sequence.
 
 OSQP's status is checked on every solve; a solution is used only when the status is
 "solved" or "solved inaccurate" (counted in ``inaccurate``) and it is finite.
-Otherwise the controller falls back, counts it in ``fallbacks`` and reports it
+Otherwise the controller falls back, counts it in ``fallbacks`` (per kind and status in
+``fallback_counts``) and reports it
 in :attr:`MPCController.last` (``fallback``, ``status``; ``last_status``):
 
 - hard attitude bounds that are infeasible (``primal infeasible``) or a hard QP that

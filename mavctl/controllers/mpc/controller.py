@@ -11,7 +11,7 @@ import control
 import numpy as np
 import osqp
 
-from ...errors import ArgumentError, SpecFileError
+from ...errors import SpecFileError
 from ...plant import Plant
 from ...signals import STATES
 from ..base import INTEGRATED, Controller, Design, bryson_weights, design_matrices
@@ -217,24 +217,19 @@ class MPCController(Controller):
 
         One QP per call (two when hard attitude bounds fail); :attr:`last` says what happened.
         """
-        e = self._checked_error(x, reference, self._xi)
+        e = self._augmented_error(x, reference, self._xi)
         v, fallback, used, record = self._law(e, reference, self._v_prev, self._primary, self._backup)
         if fallback != _SATURATED and used == _INACCURATE:
             self.inaccurate += 1
         if fallback is not None:
             self.fallbacks += 1
+            self._count_fallback(f"{fallback} ({record[0]})")
         self._v_prev = v
         u = v * self.qp.input_scale
         self.solves += 1
         self._last = (*record, u)
         self._advance_integrators(e)
         return u
-
-    def _checked_error(self, x: np.ndarray, reference: np.ndarray | None, xi: np.ndarray) -> np.ndarray:
-        e = self._augmented_error(x, reference, xi)
-        if not math.isfinite(e.sum()) and not np.isfinite(e).all():
-            raise ArgumentError(f"state and reference must be finite, got error {e.tolist()}")
-        return e
 
     def _law(self, e: np.ndarray, reference: np.ndarray | None, v_prev: np.ndarray, primary: _Solver,
              backup: _Solver | None) -> tuple[np.ndarray, str | None, int, tuple]:
@@ -291,7 +286,7 @@ class MPCController(Controller):
         def law(s, x):
             s = np.asarray(s, dtype=float)
             v_prev = s[k:k + m] / self.qp.input_scale if carry else np.zeros(m)
-            e = self._checked_error(x, None, s[:k] if k else np.zeros(len(INTEGRATED)))
+            e = self._augmented_error(x, None, s[:k] if k else np.zeros(len(INTEGRATED)))
             v = self._law(e, None, v_prev, *self._solvers(False))[0]
             return e, v * self.qp.input_scale
 

@@ -12,7 +12,7 @@ import casadi as ca
 import control
 import numpy as np
 
-from ...errors import ArgumentError, SpecFileError
+from ...errors import SpecFileError
 from ...plant import Plant
 from ...signals import STATES
 from ..base import INTEGRATED, Controller, Design, augment_with_integrators, bryson_weights
@@ -114,9 +114,7 @@ class NMPCController(Controller):
 
     def _parameters(self, x: np.ndarray, reference: np.ndarray | None, xi: np.ndarray, u_prev: np.ndarray):
         """(error ẽ, the OCP's parameter vector p as a DM) at state ``x`` with integrators ``xi``."""
-        e = self._augmented_error(x, reference, xi)
-        if not np.isfinite(e).all():
-            raise ArgumentError(f"state and reference must be finite, got error {e.tolist()}")
+        e = self._augmented_error(x, reference, xi)   # refuses a non-finite or huge state
         x = np.asarray(x, dtype=float)
         ref = np.zeros(N_STATES) if reference is None else np.array(reference, dtype=float)
         ref[_IPSI] = x[_IPSI] - e[_IPSI]      # the reference heading nearest the current one (wrapped error)
@@ -139,6 +137,7 @@ class NMPCController(Controller):
         if not s.ok:
             self._w = self._lam_x = self._lam_g = None
             self.fallbacks += 1
+            self._count_fallback(f"LQR ({s.status})")
         elif self.warm_start:
             self._w, self._lam_x, self._lam_g = ocp.shift(s.solution["x"], s.solution["lam_x"], s.solution["lam_g"], p)
         self._u_prev = s.u
