@@ -248,6 +248,19 @@ def _robustness_lines(result) -> list[str]:
     return lines
 
 
+def _fallback_lines(runs) -> list[str]:
+    """The runs whose controller fell back from its solver, with the count per kind."""
+    fell = [r for r in runs if r.metrics.fallbacks]
+    if not fell:
+        return []
+    lines = ["", "Solver fallbacks (samples in which the controller did not use its solver's answer)"]
+    for r in fell:
+        kinds = ", ".join(f"{n} {kind}" for kind, n in r.metrics.fallbacks.items())
+        lines.append(f"  {r.scenario} [{r.fidelity}]: {sum(r.metrics.fallbacks.values())} of {r.run.samples} "
+                     f"samples ({r.metrics.fallback_share:.1%}): {kinds}")
+    return lines
+
+
 def format_verification(result) -> str:
     """The text ``mavctl verify`` prints for a :class:`~mavctl.verify.Verification`."""
     table, width = _run_table_lines(result)
@@ -256,6 +269,7 @@ def format_verification(result) -> str:
     if failed:
         lines += ["", "Failures"]
         lines += [f"  {r.scenario} [{r.fidelity}]: {'; '.join(r.failures)}" for r in failed]
+    lines += _fallback_lines(result.runs)
     if result.fidelity_comparison:
         lines += ["", "Averaged vs wingbeat-resolved response (max scaled difference ÷ max scaled response)"]
         for c in result.fidelity_comparison:

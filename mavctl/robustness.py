@@ -13,9 +13,11 @@ Monte Carlo: mass, the inertia entries and every nonzero stability and control
 derivative are scaled independently by factors uniform in [1 − s, 1 + s] (s = 0.2 by
 default); each sample's linear plant is closed with the nominal gain, and the fraction
 stable and the worst case (largest spectral radius, discrete; largest real part,
-continuous) are reported.  Samples are drawn up front from the seed, so the result does
-not depend on how they are spread over workers: a local process pool by default, or a
-Dask cluster (``dask.distributed``) given its scheduler address.
+continuous) are reported.  Samples are drawn from the seed in chunks (memory stays bounded;
+at most :data:`MAX_SAMPLES`), so the result does not depend on how they are spread over
+workers: a local process pool by default, or a Dask cluster (``dask.distributed``) given its
+scheduler address (``tcp://`` or ``tls://`` with Dask's TLS settings), which is checked
+first and must be trusted — the campaign and its results travel by pickle.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from .controllers.base import Controller, augment_with_integrators, linear_desig
 from .errors import ArgumentError
 from .linear import hover_matrix
 from .plant import Plant
+from .scheduler import check_scheduler, distributed_module, scheduler_security
 from .signals import STATES
 from .vehicle import Vehicle
 
@@ -257,50 +260,80 @@ def _batch(args):
     return [_closed_loop_measure(nom, f) for f in batch]
 
 
+#: the largest Monte Carlo campaign [samples]: the values stay in memory (8 bytes each), the
+#: factors are drawn and evaluated chunk by chunk
+MAX_SAMPLES: int = 100_000
+#: samples drawn and evaluated at a time (whole batches of them)
+CHUNK_SAMPLES: int = 2_000
+
+
+def check_samples(samples: Any) -> int:
+    """``samples`` as the size of a Monte Carlo campaign: a whole number in [1, :data:`MAX_SAMPLES`]."""
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or not 1 <= samples <= MAX_SAMPLES:
+        raise ArgumentError(f"Monte Carlo samples must be a whole number in [1, {MAX_SAMPLES}], got {samples!r}")
+    return int(samples)
+
+
+def _factor_chunks(nom: NominalLoop, samples: int, spread: float, seed: int, chunk: int):
+    """:func:`draw_factors` in lists of at most ``chunk`` samples, drawn one list at a time
+    (the same random stream: the concatenation is :func:`draw_factors`' list)."""
+    rng = np.random.default_rng(seed)
+    mask_J = nom.J != 0
+    mask_P = np.abs(nom.P) > 1e-12 * np.abs(nom.P).max()
+    u = lambda shape: rng.uniform(1 - spread, 1 + spread, shape)  # noqa: E731
+    for first in range(0, samples, chunk):
+        yield [SampleFactors(mass=float(u(())), inertia=u(4), J=np.where(mask_J, u(nom.J.shape), 1.0),
+                             P=np.where(mask_P, u(nom.P.shape), 1.0)) for _ in range(min(chunk, samples - first))]
+
+
 def draw_factors(nom: NominalLoop, samples: int, spread: float, seed: int) -> list[SampleFactors]:
     """Per sample, factors uniform in [1 − spread, 1 + spread] on mass, the four inertia
     entries and every nonzero stability (J) and control (P) derivative; seeded."""
-    rng = np.random.default_rng(seed)
-    out = []
-    mask_J = nom.J != 0
-    mask_P = np.abs(nom.P) > 1e-12 * np.abs(nom.P).max()
-    for _ in range(samples):
-        u = lambda shape: rng.uniform(1 - spread, 1 + spread, shape)  # noqa: E731
-        out.append(SampleFactors(mass=float(u(())), inertia=u(4), J=np.where(mask_J, u(nom.J.shape), 1.0),
-                                 P=np.where(mask_P, u(nom.P.shape), 1.0)))
-    return out
+    return [f for chunk in _factor_chunks(nom, samples, spread, seed, max(samples, 1)) for f in chunk]
 
 
-def _evaluate(nom: NominalLoop, batches: list[list[SampleFactors]], workers: int | None, scheduler: str | None,
-              bar) -> list[float]:
-    """The measure of every sample, in order: on a Dask cluster, a local pool, or here."""
-    values: list[float] = []
-    if scheduler is not None:
-        try:
-            from dask.distributed import Client, as_completed
-        except ImportError:
-            raise ArgumentError("a Dask scheduler was given but dask.distributed is not installed "
-                                "(pip install 'mavctl[dask]')") from None
-        results: dict[int, list[float]] = {}
-        with Client(scheduler) as client:
-            futures = {client.submit(_batch, (nom, b), pure=False): i for i, b in enumerate(batches)}
+class _Evaluator:
+    """Evaluates chunks of samples in order: on a Dask cluster, a local pool, or here (a context manager)."""
+
+    def __init__(self, nom: NominalLoop, workers: int | None, scheduler: str | None, serial: bool, bar):
+        self.nom, self.bar, self._client, self._pool = nom, bar, None, None
+        if scheduler is not None:
+            self._client = distributed_module().Client(scheduler, security=scheduler_security(scheduler),
+                                                 set_as_default=False)
+        elif not serial:
+            self._pool = ProcessPoolExecutor(max_workers=workers)
+
+    def __enter__(self) -> "_Evaluator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._client is not None:
+            self._client.close()
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+
+    def values(self, batches: list[list[SampleFactors]]) -> list[float]:
+        """The measure of every sample of ``batches``, in order."""
+        if self._client is not None:
+            from distributed import as_completed
+
+            results: dict[int, list[float]] = {}
+            futures = {self._client.submit(_batch, (self.nom, b), pure=False): i for i, b in enumerate(batches)}
             for fut in as_completed(futures):
                 results[futures[fut]] = fut.result()
-                if bar:
-                    bar.update(len(results[futures[fut]]))
-        values = [x for i in range(len(batches)) for x in results[i]]
-    elif workers in (0, 1) or len(batches) == 1:
-        for b in batches:
-            values += _batch((nom, b))
-            if bar:
-                bar.update(len(b))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for res in pool.map(_batch, [(nom, b) for b in batches]):
-                values += res
-                if bar:
-                    bar.update(len(res))
-    return values
+                self._advance(len(results[futures[fut]]))
+            return [x for i in range(len(batches)) for x in results[i]]
+        out: list[float] = []
+        runs = self._pool.map(_batch, [(self.nom, b) for b in batches]) if self._pool else map(
+            _batch, [(self.nom, b) for b in batches])
+        for res in runs:
+            out += res
+            self._advance(len(res))
+        return out
+
+    def _advance(self, n: int) -> None:
+        if self.bar:
+            self.bar.update(n)
 
 
 def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int = 500, spread: float = 0.2,
@@ -312,28 +345,40 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
     ----------
     controller : Controller
     plant : Plant, optional — the plant whose parameters are perturbed (default the design plant)
-    samples, spread, seed : campaign size, relative half-width, random seed
+    samples, spread, seed : campaign size (1 … :data:`MAX_SAMPLES`), relative half-width, random seed
     workers : processes of the local pool (None: os.cpu_count(); 0 or 1: run in this process)
-    scheduler : address of a Dask scheduler (e.g. "tcp://10.0.0.5:8786"): run the campaign there
+    scheduler : address of a Dask scheduler (``tcp://`` or ``tls://``, e.g. "tcp://10.0.0.5:8786"): run
+        the campaign there (checked first, :func:`check_scheduler`; it must be trusted)
     progress : show a tqdm progress bar
+
+    The samples are drawn and evaluated :data:`CHUNK_SAMPLES` at a time, so memory stays bounded;
+    the result is the same as drawing them all up front.
     """
-    if samples < 1:
-        raise ArgumentError(f"samples must be >= 1, got {samples}")
+    samples = check_samples(samples)
     if not 0 <= spread < 1:
         raise ArgumentError(f"spread must be in [0, 1), got {spread}")
+    if scheduler is not None:
+        check_scheduler(scheduler)
     plant = controller.plant if plant is None else plant
     nom = _nominal(controller, plant)
-    factors = draw_factors(nom, samples, spread, seed)
-    batches = [factors[i:i + batch_size] for i in range(0, samples, batch_size)]
+    chunk = max(batch_size, CHUNK_SAMPLES // batch_size * batch_size)
     bar = tqdm(total=samples, desc=f"Monte Carlo {plant.vehicle.name}/{controller.name}",
                unit="sample") if progress else None
-    vals = np.array(_evaluate(nom, batches, workers, scheduler, bar))
+    values: list[float] = []
+    candidates: dict[int, SampleFactors] = {}     # per chunk, its worst sample (the first of the largest)
+    serial = workers in (0, 1) or samples <= batch_size
+    with _Evaluator(nom, workers, scheduler, serial, bar) as evaluator:
+        for factors in _factor_chunks(nom, samples, spread, seed, chunk):
+            vals = evaluator.values([factors[i:i + batch_size] for i in range(0, len(factors), batch_size)])
+            candidates[len(values)] = factors[int(np.argmax(vals))]
+            values += vals
     if bar:
         bar.close()
+    vals = np.array(values)
     discrete = nom.dt is not None
     stable = vals < 1.0 if discrete else vals < 0.0
     worst = int(np.argmax(vals))
-    wf = factors[worst]
+    wf = candidates[max(k for k in candidates if k <= worst)]
     return MonteCarloResult(samples=samples, fraction_stable=float(np.mean(stable)), worst=float(vals[worst]),
                             worst_factors=WorstFactors(
                                 mass=wf.mass, inertia=wf.inertia.tolist(),

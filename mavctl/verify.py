@@ -18,7 +18,8 @@ from .controllers.base import Controller
 from .errors import ArgumentError
 from .metrics import Metrics, compute_metrics, fidelity_difference, verdict
 from .plant import Plant, build_plant
-from .robustness import Margins, MonteCarloResult, loop_margins, monte_carlo
+from .robustness import Margins, MonteCarloResult, check_samples, loop_margins, monte_carlo
+from .scheduler import check_scheduler
 from .scenarios import Scenario, load_scenarios
 
 
@@ -33,7 +34,7 @@ class RunResult:
 
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "fidelity": self.fidelity, "passed": self.passed,
-                "failures": list(self.failures), "metrics": self.metrics.to_dict()}
+                "failures": list(self.failures), "samples": self.run.samples, "metrics": self.metrics.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -143,13 +144,18 @@ def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
     margins : compute loop margins at the plant input
     monte_carlo_samples : 0 for none; else the campaign size (± ``spread`` on mass, inertia,
         stability and control derivatives of the blade-element linear plant)
-    workers, scheduler : local processes, or a Dask scheduler address, for the Monte Carlo
+    workers, scheduler : local processes, or a Dask scheduler address (``tcp://`` or ``tls://``; checked
+        with :func:`mavctl.scheduler.check_scheduler` before any compute), for the Monte Carlo
     truth : Plant, optional — the blade-element plant for the Monte Carlo (built if needed)
     """
     scenarios = load_scenarios() if scenarios is None else list(scenarios)
     bad = [f for f in fidelities if f not in FIDELITIES]
     if bad or not fidelities:
         raise ArgumentError(f"fidelity {bad[0] if bad else '(none)'!r} is not known (allowed: {', '.join(FIDELITIES)})")
+    if monte_carlo_samples:                  # before any compute: the campaign size and the scheduler
+        check_samples(monte_carlo_samples)
+        if scheduler is not None:
+            check_scheduler(scheduler)
     plant = controller.plant
     runs = _run_all(controller, scenarios, fidelities, options, progress)
     comparison = _compare_fidelities(controller, scenarios, runs, options)
