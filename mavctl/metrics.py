@@ -104,7 +104,8 @@ def compute_metrics(run: Run, plant: Plant) -> Metrics:
                                                        run.x_mean[np.isfinite(run.x_mean).all(axis=1)][:, _ATTITUDE].ravel()]))))
     pos_err = position_error(run.x, run.reference)
     after = slice(sc.onset_beat + 1, None)
-    peak_pos = float(np.nanmax(sc.position_deviation(run.x[after], run.reference[after])))
+    deviation = sc.position_deviation(run.x[after], run.reference[after])
+    peak_pos = float(np.nanmax(deviation)) if np.isfinite(deviation).any() else math.nan
     e = normalised_error(run, plant)
     settling = _settling_beats(run, e)
     overshoot = sc.overshoot(run.x_mean, run.reference)

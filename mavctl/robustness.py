@@ -298,8 +298,7 @@ class _Evaluator:
     def __init__(self, nom: NominalLoop, workers: int | None, scheduler: str | None, serial: bool, bar):
         self.nom, self.bar, self._client, self._pool = nom, bar, None, None
         if scheduler is not None:
-            self._client = distributed_module().Client(scheduler, security=scheduler_security(scheduler),
-                                                 set_as_default=False)
+            self._client = distributed_module().Client(scheduler, security=scheduler_security(scheduler))
         elif not serial:
             self._pool = ProcessPoolExecutor(max_workers=workers)
 

@@ -93,7 +93,8 @@ def _parse_scaled(v: Validator, raw: Any, name: str, quantity: str) -> Scaled:
         allowed[_RELATIVE[kind]] = (1.0, _RELATIVE[kind])
     if quantity == "ratio":
         allowed["-"] = (1.0, "SI")
-    what = {"ratio": "w/U (mode 3)", "heading": "angle", "angular_rate": "angular rate"}.get(quantity, quantity)
+    what = {"ratio": "w/U (mode 3)", "heading": "an angle", "angle": "an angle", "angular_rate": "an angular rate",
+            "speed": "a speed", "length": "a length"}[quantity]
     if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
         v.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} with unit one of {', '.join(allowed)}; "
                      f"got {shown(raw)}")
@@ -101,12 +102,12 @@ def _parse_scaled(v: Validator, raw: Any, name: str, quantity: str) -> Scaled:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
         v.fail(name, f"value: expected a finite number, got {shown(value)}")
     if unit not in allowed:
-        v.fail(name, f"unit {shown(unit)} is not allowed here: a {what} (allowed: {', '.join(allowed)})")
+        v.fail(name, f"unit {shown(unit)} is not allowed here: {what} (allowed: {', '.join(allowed)})")
     factor, rel = allowed[unit]
     limit, shown_unit = _BOUNDS[quantity]
     relative = abs(value) * factor / (_SI_SCALE[kind] if rel == "SI" and kind in _SI_SCALE else 1.0)
     if relative > limit:
-        v.fail(name, f"{shown(value)} {unit} is out of range: |{what}| must be at most {limit:g} {shown_unit}"
+        v.fail(name, f"{shown(value)} {unit} is out of range: its size must be at most {limit:g} {shown_unit}"
                      + (f" (about {limit * _SI_SCALE[kind]:g} {'m/s' if kind == 'speed' else 'm'})"
                         if kind in _SI_SCALE else ""))
     return Scaled(float(value) * factor, rel)

@@ -42,7 +42,7 @@ def state_problem(x: np.ndarray, scales: np.ndarray) -> str | None:
     bad = ~np.isfinite(x)
     if bad.any():
         i = int(np.argmax(bad))
-        return f"{STATES[i]} = {x[i]!r} is not finite"
+        return f"{STATES[i]} = {float(x[i])} is not finite"
     over = np.abs(x) > STATE_LIMIT * scales
     if over.any():
         i = int(np.argmax(over))

@@ -29,14 +29,18 @@ TYPES: tuple[str, ...] = ("lqr", "pole_placement", "mpc", "nmpc")
 
 _positive_number = lambda default, doc="": Number(required=False, default=default, check=positive, doc=doc)  # noqa: E731
 
-#: how far a Bryson weight may be from its default (both ways): Q and R stay representable
-#: and well conditioned (entries within 1e±12 of the default's)
-WEIGHT_RANGE: float = 1e6
+#: how far a Bryson excursion may be from its default (both ways): Q and R stay representable and
+#: well conditioned (entries within 1e±6 of the default's; checked on the bundled vehicles, every
+#: weight designing at 10^(k/4) of its default for |k| <= 12)
+WEIGHT_RANGE: float = 1e3
+#: the smallest input excursion, as a share of its default: below about 1/400 the Riccati solver
+#: fails on the fruit fly (inputs so dear that the unstable modes are barely worth controlling)
+INPUT_WEIGHT_FLOOR: float = 1e-2
 
 
-def _weight(default: float, doc: str = "", angle: bool = False) -> Number | Quantity:
-    """A Bryson excursion within ``WEIGHT_RANGE`` of its default either way (angles given with a unit)."""
-    lo, hi = default / WEIGHT_RANGE, default * WEIGHT_RANGE
+def _weight(default: float, doc: str = "", angle: bool = False, floor: float = 1 / WEIGHT_RANGE) -> Number | Quantity:
+    """A Bryson excursion within [``floor``, :data:`WEIGHT_RANGE`] × its default (angles given with a unit)."""
+    lo, hi = default * floor * (1 - 1e-12), default * WEIGHT_RANGE * (1 + 1e-12)   # the ends themselves pass
     if angle:
         return Quantity("angle", required=False, default=default, check=in_range(lo, hi, unit="deg", scale=DEG))
     return Number(required=False, default=default, check=in_range(lo, hi), doc=doc)
@@ -75,7 +79,7 @@ SCHEMA: dict[str, Any] = {
         "heading": _weight(20 * DEG, angle=True),
         "position": _weight(1.0, "largest position error, × R"),
         "position_integral": _weight(20.0, "largest integrated position error, × R × wingbeats"),
-        "input": _weight(0.5, "largest input, × the actuator's half range"),
+        "input": _weight(0.5, "largest input, × the actuator's half range", floor=INPUT_WEIGHT_FLOOR),
     }, required=False),
     "poles": Table({
         "placement": String(required=False, default="specification", choices=("specification", "direct")),
