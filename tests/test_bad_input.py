@@ -204,24 +204,17 @@ CASES = [
     spec_case("spec: integral_action a string", r"^integral_action = .*$", 'integral_action = "yes"'),
     spec_case("spec: weights.velocity NaN", r"^velocity = .*$", "velocity = nan"),
     spec_case("spec: weights.velocity negative", r"^velocity = .*$", "velocity = -0.1"),
-    spec_case("spec: weights.velocity 1e300", r"^velocity = .*$", "velocity = 1e300",
-              xfail("values from files: weights.velocity = 1e300 overflows: OverflowError traceback, exit 1")),
-    spec_case("spec: weights.input 1e-200", r"^input = .*$", "input = 1e-200",
-              xfail("values from files: exit 2 but RuntimeWarnings on stderr (divide by zero in "
-                    "controllers/base.py) and a misleading 'R must be a symmetric matrix'")),
+    spec_case("spec: weights.velocity 1e300", r"^velocity = .*$", "velocity = 1e300"),
+    spec_case("spec: weights.input 1e-200", r"^input = .*$", "input = 1e-200"),
     spec_case("spec: attitude in metres", r"^attitude = .*$", 'attitude = { value = 10, unit = "m" }'),
-    spec_case("spec: name with a slash", r"^name = .*$", 'name = "../../lqr"',
-              xfail("names: a controller name '../../lqr' is accepted (exit 0); it flows into paths")),
-    spec_case("spec: name with a dot", r"^name = .*$", 'name = "lqr.v2"',
-              xfail("names: a controller name with a dot is accepted (exit 0); it reaches python-control")),
+    spec_case("spec: name with a slash", r"^name = .*$", 'name = "../../lqr"'),
+    spec_case("spec: name with a dot", r"^name = .*$", 'name = "lqr.v2"'),
     spec_case("spec: huge string for a number", r"^sample_wingbeats = .*$", f'sample_wingbeats = "{TOO_LONG}"'),
     # -- scenario files -----------------------------------------------------------------------
     Case("scenarios: missing file", lambda d: ["verify", "fruit_fly", "lqr", "--scenarios", str(d / "no.toml")]),
     Case("scenarios: not TOML", lambda d: ["verify", "fruit_fly", "lqr", "--scenarios",
                                            _write(d, "s.toml", "[[scenario]\n")]),
-    scenario_case("scenarios: roll amplitude in m/s", r"^amplitude = .*$", 'amplitude = { value = 5, unit = "m/s" }',
-                  xfail("values from files: a roll amplitude in m/s is accepted and taken as 5 rad "
-                        "(here: exit 1 with All-NaN RuntimeWarnings; with smaller values it passes)")),
+    scenario_case("scenarios: roll amplitude in m/s", r"^amplitude = .*$", 'amplitude = { value = 5, unit = "m/s" }'),
     scenario_case("scenarios: unknown kind", r"^kind = .*$", 'kind = "earthquake"'),
     scenario_case("scenarios: mode 9", r"^mode = .*$", "mode = 9"),
     scenario_case("scenarios: beats negative", r"^beats = .*$", "beats = -1"),
@@ -230,10 +223,9 @@ CASES = [
     scenario_case("scenarios: unknown key", r"^beats = .*$", "beats = 250\ncolour = 1"),
     scenario_case("scenarios: attitude limit in m", r"^attitude_limit = .*$",
                   'attitude_limit = { value = 30, unit = "m" }'),
-    scenario_case("scenarios: name with a slash", r'^name = "mode5.*$', 'name = "../x"',
-                  xfail("names: a scenario name '../x' is accepted (exit 0)")),
+    scenario_case("scenarios: name with a slash", r'^name = "mode5.*$', 'name = "../x"'),
     scenario_case("scenarios: correlation_beats 1e-300", r"^correlation_beats = .*$", "correlation_beats = 1e-300",
-                  xfail("values from files: correlation_beats = 1e-300: ZeroDivisionError traceback, exit 1"), base=TURBULENCE),
+                  base=TURBULENCE),
     Case("scenarios: --scenario not in the file", lambda d: ["verify", "fruit_fly", "lqr", *VERIFY, "--scenarios",
                                                              _write(d, "s.toml", SCENARIO), "--scenario", "nope"]),
     # -- CLI arguments ------------------------------------------------------------------------
@@ -265,11 +257,8 @@ CASES = [
     verify_case("args: --monte-carlo negative", "--monte-carlo", "-5"),
     verify_case("args: --spread negative", "--monte-carlo", "2", "--spread", "-0.2"),
     verify_case("args: --spread nan", "--monte-carlo", "2", "--spread", "nan"),
-    verify_case("args: malformed --scheduler", "--monte-carlo", "2", "--scheduler", "not a host:port:x",
-                marks=[xfail("arguments validated late: a malformed --scheduler address: dask's ValueError "
-                                  "traceback after the scenarios ran, exit 1")]),
-    verify_case("args: unreachable --scheduler", "--monte-carlo", "2", "--scheduler", "tcp://127.0.0.1:9",
-                marks=[slow_xfail("arguments validated late: an unreachable scheduler is waited for")]),
+    verify_case("args: malformed --scheduler", "--monte-carlo", "2", "--scheduler", "not a host:port:x"),
+    verify_case("args: unreachable --scheduler", "--monte-carlo", "2", "--scheduler", "tcp://127.0.0.1:9"),
     args_case("args: report with neither plant nor --all", "report"),
     args_case("args: report with plant and --all", "report", "fruit_fly", "--all"),
     args_case("args: report --monte-carlo negative", "report", "fruit_fly", "--monte-carlo", "-1"),
@@ -401,7 +390,6 @@ def lqr_controller():
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, 1e300], ids=["nan", "inf", "huge"])
-@pytest.mark.xfail(strict=True, reason="non-finite states: step() returns NaN/inf inputs instead of raising")
 def test_a_controller_refuses_a_non_finite_state(lqr_controller, bad):
     from mavctl.errors import MavctlError
 
