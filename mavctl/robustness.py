@@ -38,7 +38,7 @@ from .controllers.base import Controller, augment_with_integrators, linear_desig
 from .errors import ArgumentError
 from .linear import hover_matrix
 from .plant import Plant
-from .scheduler import check_scheduler, distributed_module, scheduler_security
+from .scheduler import MAX_SAMPLES, check_scheduler, distributed_module, scheduler_security
 from .signals import STATES
 from .vehicle import Vehicle
 
@@ -262,7 +262,6 @@ def _batch(args):
 
 #: the largest Monte Carlo campaign [samples]: the values stay in memory (8 bytes each), the
 #: factors are drawn and evaluated chunk by chunk
-MAX_SAMPLES: int = 100_000
 #: samples drawn and evaluated at a time (whole batches of them)
 CHUNK_SAMPLES: int = 2_000
 

@@ -18,7 +18,10 @@ from typing import Any
 from ._schema import shown, shown_text
 from .errors import ArgumentError
 
-__all__ = ["check_scheduler", "distributed_module", "scheduler_security"]
+__all__ = ["MAX_SAMPLES", "check_scheduler", "distributed_module", "parse_scheduler_address", "scheduler_security"]
+
+#: the most Monte Carlo samples one campaign may draw (checked before any compute)
+MAX_SAMPLES: int = 100_000
 
 #: the address forms of a Dask scheduler that :func:`check_scheduler` takes
 _SCHEDULER = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9]([A-Za-z0-9.-]{0,252}[A-Za-z0-9])?):([0-9]{1,5})")
@@ -50,15 +53,22 @@ def distributed_module():
     return distributed
 
 
+def parse_scheduler_address(address: Any) -> str:
+    """``address`` if it is ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` (port 1-65535), else a
+    one-line :class:`ArgumentError`.  Only the syntax: :func:`check_scheduler` also connects."""
+    m = _SCHEDULER.fullmatch(address) if isinstance(address, str) else None
+    if m is None or not 1 <= int(m.group(4)) <= 65535:
+        raise ArgumentError(f"scheduler address {shown(address)} is not tcp://HOST:PORT or tls://HOST:PORT "
+                            "(port 1-65535)")
+    return address
+
+
 def check_scheduler(address: Any, timeout: float = 5.0) -> None:
     """Check a Dask scheduler before any compute: the address is ``tcp://host:port`` or
     ``tls://host:port`` (Dask's TLS settings, :func:`scheduler_security`), and a client connects
     within ``timeout`` [s]; else one-line :class:`ArgumentError`.  The scheduler must be trusted:
     the campaign and its results travel to and from it by pickle."""
-    text = shown(address)
-    m = _SCHEDULER.fullmatch(address) if isinstance(address, str) else None
-    if m is None or not 1 <= int(m.group(4)) <= 65535:
-        raise ArgumentError(f"scheduler address {text} is not tcp://HOST:PORT or tls://HOST:PORT (port 1-65535)")
+    text = shown(parse_scheduler_address(address))
     distributed = distributed_module()
     security = scheduler_security(address)
     try:
