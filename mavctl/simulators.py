@@ -10,7 +10,7 @@ u [m] (perturbation of the trim kinematics) and the world-frame wind w [3, m/s] 
    blade-element wrench;
 3. :class:`ResolvedStepper` — the nonlinear 6-DOF model with the wingbeat-resolved
    (time-periodic) wrench, measured against its periodic hover orbit
-   (:func:`periodic_orbit`).
+   (:func:`mavctl.periodic.periodic_trim`).
 
 :func:`stepper` builds one and keeps it with the plant (``plant.simulation_cache``) for
 the plant's lifetime.
@@ -21,10 +21,12 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Callable, Union
 
+import casadi as ca
 import numpy as np
 import scipy.linalg
 
 from . import dynamics as dyn
+from . import periodic as per
 from .errors import ArgumentError
 from .plant import Plant, kinematic_parameters
 from .signals import FIDELITIES, STATES
@@ -76,64 +78,46 @@ class AveragedStepper:
         return x_next, 0.5 * (x + x_next)
 
 
-def periodic_orbit(beat: Callable, params: np.ndarray, tol: float = 1e-13, max_iterations: int = 30) -> np.ndarray:
-    """The hover's periodic orbit of the wingbeat-resolved model at phase 0 [12].
+def periodic_orbit(beat: Callable, params: np.ndarray) -> np.ndarray:
+    """The periodic orbit of the wingbeat-resolved model at phase 0 at *fixed* kinematics [12].
 
     The state x* (velocities, rates, attitude; position and heading zero) that one beat
-    maps back onto itself: Newton's method on x* = F(x*) with a finite-difference
-    Jacobian of the one-beat map ``beat(x, params, wind) -> (x_next, x_mean)``.  The orbit
-    is unstable open loop; it is the reference the resolved fidelity starts from and
-    measures perturbations against.
-
-    params : kinematic parameters of the blade-element model (usually the trim's)
-    tol : largest residual |F(x*) − x*| accepted (SI units of each state)
+    ``beat(x, params, wind) -> (x_next, x_mean)`` maps back onto itself, by
+    :func:`mavctl.periodic.periodic_orbit` (Newton on the exact Jacobian, SI residual
+    ≤ 1e-9).  At the averaged trim kinematics this orbit climbs or sinks slowly; the
+    resolved fidelity uses :func:`mavctl.periodic.periodic_trim` instead, which also trims
+    the kinematics so that the orbit's mean velocity is zero.
     """
-    idx = list(range(ORBIT_STATES))
-    x = np.zeros(len(STATES))
     wind = np.zeros(3)
-
-    def residual(z):
-        xx = np.zeros(len(STATES))
-        xx[idx] = z
-        return np.array(beat(xx, params, wind)[0]).ravel()[idx] - z
-
-    z = x[idx]
-    for _ in range(max_iterations):
-        r = residual(z)
-        if np.max(np.abs(r)) < tol:
-            break
-        h = 1e-7
-        J = np.empty((len(idx), len(idx)))
-        for j in range(len(idx)):
-            dz = np.zeros(len(idx))
-            dz[j] = h
-            J[:, j] = (residual(z + dz) - residual(z - dz)) / (2 * h)
-        z = z - np.linalg.solve(J, r)
-    x[idx] = z
-    return x
+    mean = np.array(beat(np.zeros(len(STATES)), params, wind)[1]).ravel()
+    guess = np.zeros(len(STATES))
+    guess[:ORBIT_STATES] = -mean[:ORBIT_STATES]
+    scale = np.zeros(len(STATES))
+    scale[:ORBIT_STATES] = 1.0
+    return per.periodic_orbit(lambda x: beat(x, params, ca.DM(wind))[0], guess, scale)
 
 
 class ResolvedStepper:
-    """One beat of the resolved model.  The state it takes and returns is the beat-start
-    state minus the *ripple* of the hover's periodic orbit — the orbit's phase-0 state
-    minus its wingbeat mean — so a vehicle on the orbit reads as its mean motion and the
-    controller is not fed the intra-beat oscillation (e.g. the pitch-rate swing)."""
+    """One beat of the resolved model about its periodic hover orbit
+    (:func:`mavctl.periodic.periodic_trim`: trimmed kinematics and phase-0 state, zero mean
+    velocity).  The state it takes and returns is the beat-start state minus the orbit's
+    phase-0 state, and the beat mean it returns is the mean minus the orbit's mean, so the
+    unperturbed vehicle reads as zero and the controller is not fed the intra-beat
+    oscillation (e.g. the pitch-rate swing).  The input u is a perturbation of the periodic
+    trim's kinematics (``self.trim.params``)."""
 
     def __init__(self, plant: Plant, steps: int | None = None):
-        d = dyn.ResolvedDynamics(plant.model) if steps is None else dyn.ResolvedDynamics(plant.model, steps_per_beat=steps)
+        d = per.resolved_dynamics(plant, steps)
         self.f = d.beat
         self.plant = plant
-        self.orbit = periodic_orbit(self.f, plant.trim_params)
-        mean = np.array(self.f(self.orbit, plant.trim_params, np.zeros(3))[1]).ravel()
-        self.ripple = np.zeros(len(STATES))
-        self.ripple[:ORBIT_STATES] = self.orbit[:ORBIT_STATES] - mean[:ORBIT_STATES]
-        #: mean motion of the orbit (e.g. a slow climb where the averaged trim is not exact)
-        self.orbit_mean = mean
+        #: the periodic hover the perturbations are measured against
+        self.trim = per.periodic_trim(plant, steps_per_beat=d.steps_per_beat)
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        params = kinematic_parameters(self.plant.trim_params, self.plant.inputs, u)
-        x_next, x_mean = self.f(x + self.ripple, params, wind)
-        return np.array(x_next).ravel() - self.ripple, np.array(x_mean).ravel()
+        params = kinematic_parameters(self.trim.params, self.plant.inputs, u)
+        x_next, x_mean = self.f(x + self.trim.orbit_state, params, wind)
+        return (np.array(x_next).ravel() - self.trim.orbit_state,
+                np.array(x_mean).ravel() - self.trim.mean_state)
 
 
 Stepper = Union[LinearStepper, AveragedStepper, ResolvedStepper]

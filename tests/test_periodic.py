@@ -173,3 +173,30 @@ def test_periodic_orbit_reports_failure():
     """A map without a fixed point (x -> x + 1) raises TrimError instead of returning junk."""
     with pytest.raises(TrimError, match="did not converge"):
         per.periodic_orbit(lambda x: x + ca.DM.ones(2), np.zeros(2), np.ones(2), max_iterations=3)
+
+
+# -- the resolved fidelity of verify starts from the periodic orbit ----------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("species", SPECIES)
+@pytest.mark.parametrize("spec", ["lqr", "pole_placement", "mpc"])
+def test_unperturbed_resolved_hover_under_the_bundled_controllers_stays_on_hover(species, spec, plants):
+    """``simulate(..., "resolved")`` (the resolved fidelity of verify) starts on the periodic
+    trim's orbit and measures against it: 400 undisturbed beats under each bundled
+    controller stay within 1e-6 U (beat-start and beat-mean velocities)."""
+    from mavctl.closed_loop import simulate
+    from mavctl.controllers import design_for
+    from mavctl.scenarios import Scenario
+    from mavctl.simulators import stepper
+
+    plant = plants(species)
+    controller = design_for(species, spec, plant=plant)
+    run = simulate(controller, Scenario(name="hover", beats=400), "resolved", plant=plant)
+    U = plant.vehicle.mean_flapping_speed
+    assert not run.diverged
+    assert np.abs(run.x[:, :3]).max() <= 1e-6 * U
+    assert np.abs(run.x_mean[:, :3]).max() <= 1e-6 * U
+    # the reference is the periodic trim, not the averaged trim's kinematics
+    trim = stepper(plant, "resolved").trim
+    assert trim.residual <= per.RESIDUAL_TOLERANCE
+    assert not np.array_equal(trim.params, plant.trim_params)
