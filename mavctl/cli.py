@@ -22,7 +22,8 @@ import numpy as np
 
 from . import __version__
 from .errors import ArgumentError, MavctlError
-from .formatting import format_analysis, format_design, format_plant, format_trim, format_verification
+from .formatting import (format_analysis, format_design, format_floquet, format_periodic_trim, format_plant,
+                         format_trim, format_verification)
 from .signals import FIDELITIES, METHODS
 from .vehicle import bundled_vehicles, load_vehicle
 
@@ -62,15 +63,29 @@ def print_json(data: dict) -> None:
 
 # -- analyze --------------------------------------------------------------------------
 
+def warn(lines: Sequence[str]) -> None:
+    """Print each warning as one line on stderr (stdout stays clean for --json)."""
+    for line in lines:
+        sys.stderr.write(f"mavctl: warning: {line}\n")
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .analysis import analyze
 
     result = analyze(args.plant, method=args.method, neglect_base_translation=args.neglect_base_translation,
                      trimmed=args.trimmed)
+    data = result.to_dict()
+    floquet = None
+    if args.floquet:
+        from .floquet import floquet_analysis
+
+        floquet = floquet_analysis(result.vehicle)
+        data.update(floquet.to_dict())
+        warn(floquet.warnings)
     if args.json:
-        print_json(result.to_dict())
+        print_json(data)
     else:
-        print(format_analysis(result))
+        print(format_analysis(result) + ("" if floquet is None else "\n\n" + format_floquet(floquet)))
     return 0
 
 
@@ -80,6 +95,18 @@ def _cmd_trim(args: argparse.Namespace) -> int:
     from .trim import trim
 
     vehicle = load_vehicle(args.plant)
+    if args.periodic:
+        if args.variable is not None:
+            raise ArgumentError("--periodic solves the vehicle file's [trim] variable; drop --variable "
+                                "or change the file's [trim] table")
+        from .periodic import periodic_trim
+
+        pt = periodic_trim(vehicle)
+        if args.json:
+            print_json({"plant": vehicle.name, **pt.to_dict()})
+        else:
+            print(format_periodic_trim(pt))
+        return 0
     result = trim(vehicle, variable=args.variable)
     data = {"plant": vehicle.name, **result.to_dict()}
     if args.json:
@@ -91,12 +118,21 @@ def _cmd_trim(args: argparse.Namespace) -> int:
 
 # -- plant ----------------------------------------------------------------------------
 
+def _floquet_check(plant) -> None:
+    """Warn (stderr) where the averaged modes of ``plant``'s vehicle disagree with its Floquet modes."""
+    from .floquet import floquet_analysis
+
+    warn(floquet_analysis(plant).warnings)
+
+
 def _cmd_plant(args: argparse.Namespace) -> int:
     from .plant import build_plant, dominant_control_derivatives
 
     inputs = tuple(args.inputs.split(",")) if args.inputs else None
     plant = build_plant(args.plant, method=args.method, inputs=inputs)
     data = plant.to_dict(discrete=args.discrete, input_delay=args.input_delay)
+    if args.floquet_check:
+        _floquet_check(plant)
     if args.json:
         print_json(data)
         return 0
@@ -111,6 +147,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     controller = design_for(args.plant, args.spec)
     data = controller.to_dict()
+    if args.floquet_check:
+        _floquet_check(controller.plant)
     if args.json:
         print_json(data)
         return 0
@@ -212,6 +250,9 @@ def _add_analyze(sub) -> None:
                         "paper's closed forms do")
     p.add_argument("--trimmed", action="store_true",
                    help="analyse at the hover trim instead of the vehicle file's (the paper's) kinematics")
+    p.add_argument("--floquet", action="store_true",
+                   help="also solve the wingbeat-resolved model's periodic hover and its Floquet modes, compare "
+                        "them with the averaged modes and warn (stderr) where averaging fails (~1 s)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(func=_cmd_analyze)
 
@@ -225,6 +266,9 @@ def _add_trim(sub) -> None:
     _plant_argument(p)
     p.add_argument("--variable", choices=("stroke_amplitude", "flap_frequency"), default=None,
                    help="override the vehicle file's trim variable")
+    p.add_argument("--periodic", action="store_true",
+                   help="the periodic hover of the wingbeat-resolved model instead: trim variable, its change "
+                        "from the averaged trim, residual and the in-beat body motion")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_trim)
 
@@ -244,6 +288,9 @@ def _add_plant(sub) -> None:
                    help="zero-order hold over one wingbeat (dt = 1/n): A and B are the discrete matrices")
     p.add_argument("--input-delay", action="store_true",
                    help="with --discrete: one wingbeat of input delay (augments the state)")
+    p.add_argument("--floquet-check", action=argparse.BooleanOptionalAction, default=True,
+                   help="compare the averaged modes with the Floquet modes of the periodic hover and warn on "
+                        "stderr where averaging fails (default: on; ~1 s)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_plant)
 
@@ -256,6 +303,9 @@ def _add_design(sub) -> None:
     _plant_argument(p)
     p.add_argument("spec", metavar="CONTROLLER_SPEC",
                    help="bundled controller spec name (lqr, pole_placement, mpc, nmpc) or path to a spec TOML file")
+    p.add_argument("--floquet-check", action=argparse.BooleanOptionalAction, default=True,
+                   help="compare the averaged modes with the Floquet modes of the periodic hover and warn on "
+                        "stderr where averaging fails (default: on; ~1 s)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_design)
 

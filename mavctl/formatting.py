@@ -264,3 +264,39 @@ def format_verification(result) -> str:
     lines += _robustness_lines(result)
     lines += ["", f"verdict: {'PASS' if result.passed else 'FAIL'} ({passed_count(result.runs)} runs passed)"]
     return "\n".join(lines)
+
+
+def format_floquet(analysis) -> str:
+    """The ``--floquet`` part of ``mavctl analyze``: a :class:`~mavctl.floquet.FloquetAnalysis`."""
+    pt = analysis.periodic_trim
+    lines = [f"Floquet analysis of the periodic hover ({analysis.steps_per_beat} RK4 steps per beat; "
+             f"n = {analysis.flap_frequency:.6g} Hz)",
+             f"  periodic trim: {pt.variable} = {fmt_si(pt.variable, pt.value)} "
+             f"(averaged trim {fmt_si(pt.variable, pt.averaged_value)}), scaled residual {pt.residual:.1e}",
+             f"  {'#':>2} {'mode':28} {'averaged λ/n':>18} {'Floquet λ/n':>18} {'|λ|/n':>7} "
+             f"{'rel. diff':>9} {'stable':>7} {'agrees':>6} {'valid':>5}"]
+    for m in analysis.modes:
+        num = "-" if m.number is None else str(m.number)
+        stable = "yes" if m.stable else "NO"
+        lines.append(f"  {num:>2} {m.name:28} {fmt_eigenvalue(m.averaged_nondimensional, 4):>18} "
+                     f"{fmt_eigenvalue(m.exponent_nondimensional, 4):>18} {m.speed:7.4f} "
+                     f"{m.relative_difference:9.1%} {stable:>7} {'yes' if m.agrees else 'NO':>6} "
+                     f"{'yes' if m.valid else 'NO':>5}")
+    lines.append(f"  averaging valid (every mode agrees on stability and within {analysis.threshold:.0%}): "
+                 f"{'yes' if analysis.averaging_valid else 'NO'}")
+    lines += [f"  warning: {w}" for w in analysis.warnings]
+    return "\n".join(lines)
+
+
+def format_periodic_trim(pt) -> str:
+    """The text ``mavctl trim --periodic`` prints for a :class:`~mavctl.periodic.PeriodicTrim`."""
+    lines = [f"{pt.vehicle}: periodic hover trim (wingbeat-resolved model, {pt.steps_per_beat} RK4 steps per beat)",
+             f"  {'variable':18} {'value':>28} {'Δ from the averaged trim':>28}",
+             f"  {pt.variable:18} {fmt_si(pt.variable, pt.value):>28} {fmt_si(pt.variable, pt.delta):>28}",
+             f"  {'stroke_offset':18} {fmt_si('stroke_offset', pt.stroke_offset):>28} "
+             f"{fmt_si('stroke_offset', pt.stroke_offset - pt.averaged_stroke_offset):>28}",
+             f"  scaled residual (state / U, n, 1 rad; mean velocity / U): {pt.residual:.1e}"
+             f"  ({pt.iterations} Gauss-Newton iterations)",
+             "  in-beat peak-to-peak of the body states (SI: m/s, rad/s, rad):"]
+    lines += [f"    {s:8} {v:12.4g}" for s, v in pt.peak_to_peak.items()]
+    return "\n".join(lines)

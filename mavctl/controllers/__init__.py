@@ -47,7 +47,7 @@ def design(plant: Plant, spec: ControllerSpec | str) -> Controller:
 def design_for(vehicle: Vehicle | str, spec: ControllerSpec | str, plant: Plant | None = None) -> Controller:
     """Build the design plant the spec asks for (``design_model``) and synthesise on it."""
     spec = load_spec(spec)
-    if plant is None or plant.method != spec.design_model:
-        plant = build_plant(vehicle, method=spec.design_model,
+    if plant is None or plant.method != spec.plant_method:
+        plant = build_plant(vehicle, method=spec.plant_method,
                             model=None if plant is None else plant.model, trim=None if plant is None else plant.trim)
     return design(plant, spec)

@@ -18,6 +18,7 @@ import control
 import numpy as np
 
 from ..errors import ArgumentError
+from ..floquet import floquet_plant
 from ..frames import to_heading_frame, wrap_angle
 from ..plant import Plant
 from ..scales import state_scales
@@ -78,6 +79,26 @@ def linear_design_model(plant: Plant, dt: float | None, integral: bool) -> tuple
     return A, B, dt
 
 
+def floquet_design_model(plant: Plant, integral: bool) -> tuple[np.ndarray, np.ndarray, float]:
+    """(Φ, Γ, 1/n) of a ``design_model = "floquet"`` design: the once-per-wingbeat plant of the
+    resolved model about its periodic hover (:func:`mavctl.floquet.floquet_plant`, the resolved
+    fidelity's steps per beat; kept with the plant), with the x, y, z integrators appended when
+    ``integral``."""
+    key = ("floquet_plant", tuple(plant.inputs))
+    cache = plant.simulation_cache
+    if key not in cache:
+        cache[key] = floquet_plant(plant, plant.inputs)
+    A, B, dt = cache[key]
+    if integral:
+        A, B = augment_with_integrators(A, B, dt)
+    return A, B, dt
+
+
+def uses_floquet(spec: ControllerSpec | None) -> bool:
+    """Whether a spec designs on the Floquet plant (``design_model = "floquet"``)."""
+    return spec is not None and spec.design_model == "floquet"
+
+
 def spec_sample_time(plant: Plant, spec: ControllerSpec) -> float | None:
     """The spec's sample time on ``plant`` [s] (``sample_wingbeats`` / n), None for a continuous design."""
     return spec.sample_wingbeats * plant.dt if spec.discrete else None
@@ -90,6 +111,8 @@ def design_matrices(plant: Plant, spec: ControllerSpec, integral: bool | None = 
     Integrators: ξ̇ = (x, y, z) − reference (continuous), ξ⁺ = ξ + dt·((x, y, z) − reference).
     """
     integral = spec.integral_action if integral is None else integral
+    if uses_floquet(spec):
+        return floquet_design_model(plant, integral)
     return linear_design_model(plant, spec_sample_time(plant, spec), integral)
 
 
@@ -237,8 +260,16 @@ class Controller:
 
     def design_model(self) -> tuple[np.ndarray, np.ndarray, float | None]:
         """(A, B, dt) the gain was designed on: the plant continuous or ZOH-discrete at dt, with the
-        x, y, z integrators appended under integral action (:func:`linear_design_model`)."""
+        x, y, z integrators appended under integral action (:func:`linear_design_model`), or the
+        once-per-wingbeat Floquet plant (:func:`floquet_design_model`) for ``design_model = "floquet"``."""
+        if uses_floquet(self.spec):
+            return floquet_design_model(self.plant, self.integral)
         return linear_design_model(self.plant, self.dt, self.integral)
+
+    @property
+    def design_model_name(self) -> str:
+        """The design model: "floquet", or the plant's method ("analytical", "blade-element")."""
+        return "floquet" if uses_floquet(self.spec) else self.plant.method
 
     @property
     def info(self) -> dict[str, Any]:
@@ -306,7 +337,7 @@ class Controller:
         ev = np.asarray(self.closed_loop_eigenvalues)
         return {
             "controller": self.name, "type": self.kind, "plant": self.plant.vehicle.name,
-            "design_model": self.plant.method, "dt": self.dt, "inputs": list(self.inputs), "states": self.states,
+            "design_model": self.design_model_name, "dt": self.dt, "inputs": list(self.inputs), "states": self.states,
             "K": np.asarray(self.K).tolist(),
             "closed_loop_eigenvalues": [[float(z.real), float(z.imag)] for z in ev],
             "eigenvalue_plane": "z" if self.dt is not None else "s",

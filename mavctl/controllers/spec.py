@@ -44,6 +44,10 @@ _AXIS = {
                      doc="ratio between successive position/integral poles of the axis, keeping them distinct"),
 }
 
+#: The design models a spec may choose: the averaged plant's A from the closed forms or the
+#: strip model, or the discrete once-per-wingbeat Floquet plant (:func:`mavctl.floquet.floquet_plant`).
+DESIGN_MODELS: tuple[str, ...] = ("analytical", "blade-element", "floquet")
+
 SCHEMA: dict[str, Any] = {
     "schema": Number(required=False, default=1, integer=True, check=lambda v: None if v == 1 else "must be 1"),
     "name": String(),
@@ -52,8 +56,9 @@ SCHEMA: dict[str, Any] = {
     "time": String(required=False, default="discrete", choices=("discrete", "continuous")),
     "sample_wingbeats": Number(required=False, default=1, integer=True, check=in_range(1, 100),
                                doc="sample time in wingbeats"),
-    "design_model": String(required=False, default="analytical", choices=("analytical", "blade-element"),
-                           doc="where the design plant's A comes from"),
+    "design_model": String(required=False, default="analytical", choices=DESIGN_MODELS,
+                           doc="where the design plant's A comes from (floquet: the once-per-wingbeat "
+                               "monodromy plant of the periodic hover)"),
     "integral_action": Bool(required=False, default=False, doc="integrate the position error (x, y, z)"),
     "weights": Table({
         "velocity": _positive_number(0.1, "largest velocity excursion, × U"),
@@ -225,8 +230,28 @@ class ControllerSpec:
     def discrete(self) -> bool:
         return self.time == "discrete"
 
+    @property
+    def plant_method(self) -> str:
+        """The method of the design plant's A: the design model, except that a "floquet" design
+        starts from the blade-element plant (the same strip model, whose averaged A the Floquet
+        modes continue)."""
+        return "blade-element" if self.design_model == "floquet" else self.design_model
+
     def axis(self, name: str) -> AxisSpec:
         return getattr(self.poles, name)
+
+
+def _check_design_model(d: dict, path: str | Path) -> None:
+    """design_model = "floquet" is a once-per-wingbeat discrete plant: the spec must sample once per beat."""
+    if d["design_model"] != "floquet":
+        return
+    if d["type"] == "nmpc":
+        raise SpecFileError(f"{path}: design_model: nmpc predicts with its own nonlinear averaged model; "
+                            "\"floquet\" is for lqr, pole_placement and mpc (use \"analytical\" or \"blade-element\")")
+    if d["time"] != "discrete" or d["sample_wingbeats"] != 1:
+        raise SpecFileError(f"{path}: design_model = \"floquet\" is a discrete once-per-wingbeat plant: it needs "
+                            f"time = \"discrete\" and sample_wingbeats = 1 (got time = {d['time']!r}, "
+                            f"sample_wingbeats = {d['sample_wingbeats']})")
 
 
 def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
@@ -239,6 +264,7 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
     d = Validator(path, SpecFileError).table(raw, SCHEMA)
     if d["type"] in ("mpc", "nmpc") and d["time"] != "discrete":
         raise SpecFileError(f"{path}: time: {d['type']} works on the discrete plant; got {d['time']!r}")
+    _check_design_model(d, path)
     poles = d["poles"]
     for axis in ("heave", "longitudinal", "lateral"):
         a = poles[axis]
