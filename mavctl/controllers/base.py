@@ -80,15 +80,16 @@ def linear_design_model(plant: Plant, dt: float | None, integral: bool) -> tuple
 
 
 def floquet_design_model(plant: Plant, integral: bool) -> tuple[np.ndarray, np.ndarray, float]:
-    """(Φ, Γ, 1/n) of a ``design_model = "floquet"`` design: the once-per-wingbeat plant of the
+    """(Φ, Γ, dt) of a ``design_model = "floquet"`` design: the once-per-wingbeat plant of the
     resolved model about its periodic hover (:func:`mavctl.floquet.floquet_plant`, the resolved
     fidelity's steps per beat; kept with the plant), with the x, y, z integrators appended when
-    ``integral``."""
+    ``integral``.  dt is the plant's wingbeat (the controller's sample time; with a
+    flap-frequency trim the periodic trim's beat differs from it by the trim's Δn/n)."""
     key = ("floquet_plant", tuple(plant.inputs))
     cache = plant.simulation_cache
     if key not in cache:
         cache[key] = floquet_plant(plant, plant.inputs)
-    A, B, dt = cache[key]
+    A, B, dt = *cache[key][:2], plant.dt
     if integral:
         A, B = augment_with_integrators(A, B, dt)
     return A, B, dt
