@@ -16,6 +16,7 @@ from .analysis import Analysis, analyze
 from .closed_loop import SimulationOptions
 from .controllers import Controller, bundled_specs, design_for, load_spec
 from .errors import ArgumentError, MavctlError
+from .floquet import FloquetAnalysis, floquet_analysis
 from .plant import Plant, build_plant
 from .scenarios import Scenario, load_scenarios
 from .signals import FIDELITIES
@@ -55,6 +56,7 @@ class ReportData:
     controllers : list[ControllerEvidence]
     scenarios : list[Scenario]
     fidelities : tuple[str] — of :data:`mavctl.signals.FIDELITIES`
+    floquet : FloquetAnalysis | None — the periodic hover's Floquet modes against the averaged ones
     """
 
     vehicle: Vehicle
@@ -65,6 +67,7 @@ class ReportData:
     controllers: list[ControllerEvidence]
     scenarios: list[Scenario]
     fidelities: tuple[str, ...]
+    floquet: FloquetAnalysis | None = None
 
     @property
     def passed(self) -> bool:
@@ -102,6 +105,7 @@ def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelitie
     an = analyze(v, "analytical")
     be = analyze(v, "blade-element", model=plant.model)
     be0 = analyze(v, "blade-element", neglect_base_translation=True)
+    floquet = floquet_analysis(plant)
     if bar:
         bar.update(1)
     evidence = []
@@ -114,4 +118,4 @@ def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelitie
     if bar:
         bar.close()
     return ReportData(vehicle=v, analytical=an, blade_element=be, blade_element_neglect=be0, plant=plant,
-                      controllers=evidence, scenarios=scenarios, fidelities=tuple(fidelities))
+                      controllers=evidence, scenarios=scenarios, fidelities=tuple(fidelities), floquet=floquet)

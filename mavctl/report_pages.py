@@ -16,10 +16,10 @@ from . import __version__
 from . import closed_form as cf
 from . import paper
 from .evidence import ReportData
-from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, passed_count
+from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed_count
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
-from .signals import MODE_NAMES
+from .signals import MODE_NAMES, STATES
 
 A4 = (8.27, 11.69)  # [in]
 
@@ -106,9 +106,21 @@ def _facts(d: ReportData) -> list[str]:
         f"Hover trim (blade element): {t.trim_variable} = {math.degrees(t.value):.2f}°"
         if t.trim_variable == "stroke_amplitude" else f"Hover trim: {t.trim_variable} = {t.value:.3f} Hz",
         f"Mean lift / weight at the paper's kinematics: {t.lift_over_weight_untrimmed:.3f}",
+        *_averaging_facts(d),
         f"Scenarios: {len(d.scenarios)} × fidelities {', '.join(d.fidelities)}; criteria: attitude within ±30°, "
         "settled within the stated wingbeats, inputs rarely saturated.",
     ]
+
+
+def _averaging_facts(d: ReportData) -> list[str]:
+    """The Floquet verdict and its warnings (mode, both answers, the fidelity to trust)."""
+    if d.floquet is None:
+        return []
+    if d.floquet.averaging_valid:
+        return [f"Averaging valid: every mode's Floquet exponent agrees with the averaged eigenvalue on stability "
+                f"and within {d.floquet.threshold:.0%} (page “Averaging validity”)."]
+    return ["Averaging NOT valid (page “Averaging validity”): " + " ".join(f"Warning — {w}." for w in
+                                                                          d.floquet.warnings)]
 
 
 def _pass_rows(d: ReportData) -> list[list[str]]:
@@ -261,6 +273,74 @@ def modes_page(plt, d: ReportData):
     return fig
 
 
+def _averaging_rows(fa) -> list[list[str]]:
+    return [[str(m.number) if m.number is not None else "–", m.name, fmt_eigenvalue(m.averaged_nondimensional, 4),
+             fmt_eigenvalue(m.exponent_nondimensional, 4), f"{m.speed:.3f}", f"{m.relative_difference:.1%}",
+             ("stable" if m.averaged_stable else "UNSTABLE") + " / " + ("stable" if m.stable else "UNSTABLE"),
+             "valid" if m.valid else "NOT VALID"] for m in fa.modes]
+
+
+def _averaging_pole_map(ax, fa) -> None:
+    """Averaged λ/n against Floquet λ/n (with conjugates), a line joining each pair."""
+    for m in fa.modes:
+        for sign in ((1, -1) if m.averaged_nondimensional.imag else (1,)):
+            a, f = m.averaged_nondimensional, m.exponent_nondimensional
+            ax.plot([a.real, f.real], [sign * a.imag, sign * f.imag], "-", color="0.6", lw=0.8)
+    avg = np.array([z for m in fa.modes for z in (m.averaged_nondimensional, m.averaged_nondimensional.conjugate())])
+    flo = np.array([z for m in fa.modes for z in (m.exponent_nondimensional, m.exponent_nondimensional.conjugate())])
+    ax.plot(avg.real, avg.imag, "x", ms=9, mew=1.6, label="averaged model (strip, cycle-averaged)")
+    ax.plot(flo.real, flo.imag, "o", mfc="none", ms=9, mew=1.4, label="Floquet exponent (wingbeat-resolved)")
+    for m in fa.modes:
+        z = m.averaged_nondimensional
+        ax.annotate(str(m.number), (z.real, abs(z.imag)), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    ax.axvline(0, color="k", lw=0.6)
+    ax.axhline(0, color="k", lw=0.4)
+    ax.set_xlabel("Re λ / n  [per wingbeat]")
+    ax.set_ylabel("Im λ / n  [rad per wingbeat]")
+    ax.set_title("Averaged eigenvalues vs Floquet exponents (right of the line: unstable)", fontsize=10)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
+def _in_beat_plot(fig, pt, rect) -> None:
+    """u, w [m/s], q [rad/s] and θ_b [deg] over one beat of the periodic orbit."""
+    x0, y0, w, h = rect
+    tr = pt.in_beat
+    curves = (("u", "u  [m/s]", 1.0), ("w", "w  [m/s]", 1.0), ("q", "q  [rad/s]", 1.0),
+              ("theta_b", "θ_b  [deg]", 180 / math.pi))
+    for k, (state, label, factor) in enumerate(curves):
+        ax = fig.add_axes([x0 + (k % 2) * w / 2 + 0.04, y0 + (1 - k // 2) * h / 2 + 0.03, w / 2 - 0.08, h / 2 - 0.06])
+        ax.plot(tr.phases, tr.states[:, STATES.index(state)] * factor, ".-", ms=3, lw=1)
+        ax.set_xlabel("phase in the wingbeat t̂  [-]", fontsize=7)
+        ax.set_ylabel(label, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, lw=0.3)
+    fig.text(x0, y0 + h + 0.01, f"Periodic hover orbit over one beat: {pt.variable} {fmt_si(pt.variable, pt.value)}, "
+             f"Δ from the averaged trim {fmt_si(pt.variable, pt.delta)}; residual {pt.residual:.1e}",
+             fontsize=9, weight="bold")
+
+
+def averaging_page(plt, d: ReportData):
+    """Averaged eigenvalues against the Floquet exponents of the periodic hover, and the verdict."""
+    fa = d.floquet
+    fig = page(plt, "Averaging validity", "Floquet analysis: the wingbeat-resolved model linearised along its "
+               f"periodic hover orbit ({fa.steps_per_beat} RK4 steps per beat), its exponents λ = n ln μ matched to "
+               "the cycle-averaged strip model's modes by eigenvector overlap. Averaging is valid for a mode when "
+               f"both agree on stability and differ by at most {fa.threshold:.0%}.")
+    table(fig.add_axes([0.05, 0.74, 0.9, 0.16]), _averaging_rows(fa),
+          ["mode", "kind", "averaged λ/n", "Floquet λ/n", "|λ|/n", "rel. diff", "stability avg / Floquet",
+           "verdict"], fontsize=7, col_widths=[0.05, 0.21, 0.14, 0.14, 0.07, 0.08, 0.19, 0.1])
+    verdict = ("Verdict: averaging VALID for every mode" if fa.averaging_valid else
+               "Verdict: averaging NOT valid — " + " ".join(w.split(": ", 1)[1] + "." for w in fa.warnings))
+    used = "; ".join(f"{c.spec}: {c.controller.design_model_name if c.controller else 'design failed'}"
+                     for c in d.controllers)
+    fig.text(0.07, 0.72, wrap(verdict, 120) + "\n" + wrap(f"Design model of each controller — {used}", 120),
+             fontsize=8, va="top", color="tab:green" if fa.averaging_valid else "tab:red")
+    _averaging_pole_map(fig.add_axes([0.12, 0.38, 0.8, 0.25]), fa)
+    _in_beat_plot(fig, fa.periodic_trim, (0.07, 0.04, 0.86, 0.27))
+    return fig
+
+
 def mode_shapes_page(plt, d: ReportData):
     fig = page(plt, "Mode shapes", "nondimensional eigenvectors (velocities ÷ U, rates ÷ n), normalised to a "
                                    "unit attitude angle — the paper's Table V convention (closed forms)")
@@ -317,4 +397,4 @@ def control_page(plt, d: ReportData):
 
 
 #: The vehicle-level pages, in order.
-PAGES = (summary_page, vehicle_page, derivatives_page, modes_page, mode_shapes_page, control_page)
+PAGES = (summary_page, vehicle_page, derivatives_page, modes_page, averaging_page, mode_shapes_page, control_page)
