@@ -315,8 +315,9 @@ def _in_beat_plot(fig, pt, rect) -> None:
         ax.set_ylabel(label, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, lw=0.3)
-    fig.text(x0, y0 + h + 0.01, f"Periodic hover orbit over one beat: {pt.variable} {fmt_si(pt.variable, pt.value)}, "
-             f"Δ from the averaged trim {fmt_si(pt.variable, pt.delta)}; residual {pt.residual:.1e}",
+    fig.text(x0, y0 + h + 0.01, wrap(f"Periodic hover orbit over one beat: {pt.variable} "
+                                     f"{fmt_si(pt.variable, pt.value)}, Δ from the averaged trim "
+                                     f"{fmt_si(pt.variable, pt.delta)}; residual {pt.residual:.1e}", 95),
              fontsize=9, weight="bold")
 
 
