@@ -57,6 +57,17 @@ def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col
     return t
 
 
+def finish_pole_axes(ax, title: str) -> None:
+    """The axes of a pole map per wingbeat: the imaginary axis, labels, ``title``, grid and legend."""
+    ax.axvline(0, color="k", lw=0.6)
+    ax.axhline(0, color="k", lw=0.4)
+    ax.set_xlabel("Re λ / n  [per wingbeat]")
+    ax.set_ylabel("Im λ / n  [rad per wingbeat]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
 def pole_map(ax, d: ReportData, controllers: list[tuple[str, np.ndarray]]):
     """Open-loop poles (both models, Table IV) and closed-loop poles ``(name, s/n)`` per wingbeat."""
     n = d.vehicle.flap_frequency
@@ -71,13 +82,7 @@ def pole_map(ax, d: ReportData, controllers: list[tuple[str, np.ndarray]]):
         ax.plot(z.real, z.imag, "o", mfc="none", ms=12, color="0.4", label="paper, Table IV")
     for name, s in controllers:
         ax.plot(s.real, s.imag, ".", ms=8, label=f"closed loop: {name}")
-    ax.axvline(0, color="k", lw=0.6)
-    ax.axhline(0, color="k", lw=0.4)
-    ax.set_xlabel("Re λ / n  [per wingbeat]")
-    ax.set_ylabel("Im λ / n  [rad per wingbeat]")
-    ax.set_title("Pole map (right of the line: unstable)", fontsize=10)
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, loc="best")
+    finish_pole_axes(ax, "Pole map (right of the line: unstable)")
 
 
 # -- summary ----------------------------------------------------------------------------------
@@ -293,13 +298,7 @@ def _averaging_pole_map(ax, fa) -> None:
     for m in fa.modes:
         z = m.averaged_nondimensional
         ax.annotate(str(m.number), (z.real, abs(z.imag)), textcoords="offset points", xytext=(5, 4), fontsize=7)
-    ax.axvline(0, color="k", lw=0.6)
-    ax.axhline(0, color="k", lw=0.4)
-    ax.set_xlabel("Re λ / n  [per wingbeat]")
-    ax.set_ylabel("Im λ / n  [rad per wingbeat]")
-    ax.set_title("Averaged eigenvalues vs Floquet exponents (right of the line: unstable)", fontsize=10)
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, loc="best")
+    finish_pole_axes(ax, "Averaged eigenvalues vs Floquet exponents (right of the line: unstable)")
 
 
 def _in_beat_plot(fig, pt, rect) -> None:
