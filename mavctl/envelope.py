@@ -24,8 +24,6 @@ vehicle and spec (small picklable job specs) — the results equal the serial on
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import pickle
 from concurrent.futures import ProcessPoolExecutor
@@ -44,7 +42,7 @@ from .signals import FIDELITIES
 from .vehicle import Vehicle
 
 __all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "envelope", "envelope_scenario",
-           "format_envelope", "run_envelope_command", "survives"]
+           "format_envelope", "survives"]
 
 #: the disturbance families, in report order
 FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
@@ -354,19 +352,3 @@ def format_envelope(env: Envelope) -> str:
         rows.append(f"{p.family:<11} {p.direction:<9} {p.fidelity:<9} {beats:>6} {p.speed_U:>10.4g} "
                     f"{p.speed_m_per_s:>9.4g}  {p.criterion or '(survived the largest size tried)'}")
     return "\n".join(rows)
-
-
-def run_envelope_command(args: argparse.Namespace) -> int:
-    """The ``mavctl envelope`` handler: ``args`` has plant, spec, fidelity (comma list or
-    "all"), family (list or None: all), scenarios (file or None), tolerance, workers, scheduler
-    (address or None), json.
-    (The parser lives in :mod:`mavctl.cli`, which must not import this module to print its help.)"""
-    from .cli import _finite, _parse_fidelities  # the CLI's own parsing and JSON conventions
-
-    fidelities = _parse_fidelities(args.fidelity)
-    scenarios = load_scenarios(args.scenarios)
-    controller = design_for(args.plant, args.spec)
-    env = envelope(controller, args.family, fidelities, tolerance=args.tolerance, workers=args.workers,
-                   scenarios=scenarios, scheduler=getattr(args, "scheduler", None))
-    print(json.dumps(_finite(env.to_dict()), indent=2) if args.json else format_envelope(env))
-    return 0

@@ -82,7 +82,8 @@ class Margins:
 def _loop_matrices(controller: Controller, plant: Plant | None = None):
     plant = controller.plant if plant is None else plant
     dt = None if controller.dt is None else controller.sample_wingbeats * plant.dt
-    A, B, dt = linear_design_model(plant, dt, controller.integral)
+    A, B, dt = (controller.design_model() if plant is controller.plant
+                else linear_design_model(plant, dt, controller.integral))
     return A, B, np.asarray(controller.K), dt
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from .errors import ArgumentError
+
 #: The 12 states of the full hover model, in order: body velocities [m/s], body rates
 #: [rad/s], Z-Y-X Euler angles [rad] (theta_b positive nose-down), world position [m],
 #: world z up.
@@ -31,3 +33,17 @@ FIDELITIES: tuple[str, ...] = ("linear", "averaged", "resolved")
 MODE_NAMES: dict[int, str] = {1: "fast longitudinal subsidence", 2: "longitudinal oscillation",
                               3: "heave subsidence", 4: "fast lateral subsidence", 5: "lateral oscillation",
                               6: "slow lateral subsidence"}
+
+
+def parse_fidelities(text: str) -> tuple[str, ...]:
+    """A comma-separated list of fidelities (or "all") as a tuple of :data:`FIDELITIES`; else a
+    one-line :class:`~mavctl.errors.ArgumentError` naming the allowed ones."""
+    if text == "all":
+        return FIDELITIES
+    out = tuple(t.strip() for t in text.split(",") if t.strip())
+    for f in out:
+        if f not in FIDELITIES:
+            raise ArgumentError(f"--fidelity: {f!r} is not known (allowed: {', '.join(FIDELITIES)}, all)")
+    if not out:
+        raise ArgumentError("--fidelity: give at least one fidelity")
+    return out

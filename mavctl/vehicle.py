@@ -21,7 +21,7 @@ import numpy as np
 
 from . import _files
 from ._schema import (DEG, Number, NumberList, Quantity, String, StringList, Table, Validator, identifier, in_range,
-                      positive, shown)
+                      positive)
 from .errors import VehicleFileError
 
 _length_or_fraction = {"body_length": lambda ctx: ctx["body.length"]}

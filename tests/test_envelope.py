@@ -1,6 +1,5 @@
 """Gust-tolerance envelopes (mavctl.envelope): bracketing, monotonicity, symmetry, open loop, workers."""
 
-import argparse
 import dataclasses
 import json
 
@@ -9,7 +8,8 @@ import pytest
 
 from mavctl.closed_loop import open_loop
 from mavctl.controllers import Controller, design_for
-from mavctl.envelope import FAMILIES, envelope, envelope_scenario, run_envelope_command, survives
+from mavctl import cli
+from mavctl.envelope import FAMILIES, envelope, envelope_scenario, survives
 from mavctl.errors import ArgumentError
 from mavctl.scenario_kinds import GustScenario
 
@@ -119,9 +119,7 @@ def test_workers_need_a_spec(lqr):
 
 
 def test_command_prints_json(capsys):
-    args = argparse.Namespace(plant="fruit_fly", spec="lqr", fidelity="linear", family=["turbulence"], scenarios=None,
-                              tolerance=0.1, workers=1, json=True)
-    assert run_envelope_command(args) == 0
+    assert cli.main(["envelope", "fruit_fly", "lqr", "--family", "turbulence", "--tolerance", "0.1", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert [(e["family"], e["fidelity"]) for e in d["entries"]] == [("turbulence", "linear")]
     assert d["entries"][0]["speed_U"] > 0 and d["entries"][0]["criterion"]

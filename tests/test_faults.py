@@ -149,16 +149,22 @@ def _assert_stopped(code, err, took, cwd, expected=130):
     assert not any(cwd.iterdir()), sorted(p.name for p in cwd.iterdir())
 
 
+#: a command that builds CasADi models for seconds, then runs for minutes
+_LONG_RUN = ["verify", "hawkmoth", "nmpc", "--fidelity", "resolved", "--no-margins"]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seconds", [2.0, 4.0, 6.0])
 def test_sigint_while_building_the_model_exits_130(tmp_path, seconds):
-    """`trim hawkmoth` builds the CasADi model for seconds; CasADi alone would defer the interrupt."""
-    _assert_stopped(*_signal_after(["trim", "hawkmoth"], tmp_path, seconds), tmp_path)
+    """`verify hawkmoth nmpc` spends its first seconds building CasADi models (the strip model, its
+    trim, the NMPC's problem) and then minutes simulating, so every signal time falls inside the
+    run; CasADi alone would defer the interrupt."""
+    _assert_stopped(*_signal_after(_LONG_RUN, tmp_path, seconds), tmp_path)
 
 
 @pytest.mark.slow
 def test_sigterm_exits_143(tmp_path):
-    _assert_stopped(*_signal_after(["trim", "hawkmoth"], tmp_path, 3.0, signal.SIGTERM), tmp_path, 143)
+    _assert_stopped(*_signal_after(_LONG_RUN, tmp_path, 3.0, signal.SIGTERM), tmp_path, 143)
 
 
 @pytest.mark.slow

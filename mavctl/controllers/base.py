@@ -363,7 +363,7 @@ class Controller:
         wrap) without the conditional integration, so ``control.interconnect`` with
         ``plant.continuous()`` / ``plant.discrete(dt)`` has the design's closed-loop eigenvalues."""
         K = np.asarray(self.K, dtype=float)
-        m, n = K.shape[0], len(STATES)
+        n = len(STATES)
         k = len(INTEGRATED) if self.integral else 0
         C_int = _integrated_rows(n)
         if self.dt is None:
