@@ -216,15 +216,15 @@ def prediction_accuracy(plant: Plant, spec: str | ControllerSpec = "nmpc", sampl
             k: float(np.linalg.norm(np.array(jac[k](z)) * norm[:, None] * box[None, :] - Jp) / np.linalg.norm(Jp))
             for k in ("quadratic", "averaged")}
 
-    # (A, B) of the averaged model vs the plant's blade-element linearisation
+    # (A, B) of the averaged model vs the plant's blade-element linearization
     be_plant = build_plant(v.name, method="blade-element", model=plant.model, trim=plant.trim)
     sysd = be_plant.discrete(dt=s.sample_wingbeats * plant.dt)
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
-    out["linearisation_error"] = {}
+    out["linearization_error"] = {}
     for label, over in (("quadratic", {}), ("averaged", {"wrench_model": "averaged"})):
         pm = prediction_model(plant, _spec(s, over))
         A, B = pm.linearize()
-        out["linearisation_error"][label] = {"A": float(np.linalg.norm(A - Ad) / np.linalg.norm(Ad)),
+        out["linearization_error"][label] = {"A": float(np.linalg.norm(A - Ad) / np.linalg.norm(Ad)),
                                              "B": float(np.linalg.norm(B - Bd) / np.linalg.norm(Bd))}
 
     # 10-beat predictions along LQR recoveries from 0.1 rad in phi_b, theta_b
@@ -259,7 +259,7 @@ def prediction_accuracy(plant: Plant, spec: str | ControllerSpec = "nmpc", sampl
 # -- the poles that replace modes 2 and 5 ---------------------------------------------------------
 
 def replaced_modes(controller) -> dict[int, dict[str, complex]]:
-    """Open-loop modes 2 and 5 of the linearised prediction model and the closed-loop poles they become.
+    """Open-loop modes 2 and 5 of the linearized prediction model and the closed-loop poles they become.
 
     Both members of each open-loop pair are followed along the root locus of A − αBK,
     α = 0 → 1 (K: the NMPC's law near hover), so "replaces" is the continuous deformation
@@ -345,7 +345,7 @@ def main(argv=None) -> int:
                       f"averaged {e['averaged']:.2e}")
             for label, e in a["jacobian_error"].items():
                 print(f"    dW/dz at {label}: quadratic {e['quadratic']:.2e}  averaged {e['averaged']:.2e}")
-            for label, e in a["linearisation_error"].items():
+            for label, e in a["linearization_error"].items():
                 print(f"    (A, B) of the {label} prediction model vs the plant's: A {e['A']:.2e}  B {e['B']:.2e}")
             print("    10-beat prediction error (/ Bryson box) along LQR recoveries: "
                   + "  ".join(f"{k} {v:.2e}" for k, v in a["horizon_error"].items()))

@@ -1,6 +1,6 @@
 """Floquet analysis of the periodic hover, and when the averaged model can be trusted.
 
-The wingbeat-resolved model linearised along its periodic hover orbit
+The wingbeat-resolved model linearized along its periodic hover orbit
 (:func:`mavctl.periodic.periodic_trim`) is a linear time-periodic system.  Its
 state-transition matrix over one beat, the *monodromy matrix* Φ = ∂F/∂x0 of the
 one-beat map F, comes from CasADi's exact sensitivities of the RK4 beat.  Its

@@ -1,6 +1,6 @@
 """The heading frame, defined once (numeric and CasADi-symbolic alike).
 
-The linear laws are linearised about ψ_b = 0, so the horizontal position error is turned
+The linear laws are linearized about ψ_b = 0, so the horizontal position error is turned
 into the frame of the current heading, Rz(−ψ_b), and the heading error is wrapped to
 (−π, π]: the law then means the same at any heading.
 """

@@ -323,7 +323,7 @@ def _in_beat_plot(fig, pt, rect) -> None:
 def averaging_page(plt, d: ReportData):
     """Averaged eigenvalues against the Floquet exponents of the periodic hover, and the verdict."""
     fa = d.floquet
-    fig = page(plt, "Averaging validity", "Floquet analysis: the wingbeat-resolved model linearised along its "
+    fig = page(plt, "Averaging validity", "Floquet analysis: the wingbeat-resolved model linearized along its "
                f"periodic hover orbit ({fa.steps_per_beat} RK4 steps per beat), its exponents λ = n ln μ matched to "
                "the cycle-averaged strip model's modes by eigenvector overlap. Averaging is valid for a mode when "
                f"both agree on stability and differ by at most {fa.threshold:.0%}.")

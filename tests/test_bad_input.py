@@ -7,10 +7,8 @@ output directory (the working directory of the run).  The cases run in-process t
 :func:`mavctl.cli.main` (python-control takes seconds to import, so a subprocess per case
 would cost minutes); a handful run through a real subprocess.
 
-Cases that fail today because of code outside the vehicle-file and schema modules are
-``xfail(strict=True)`` with the class of the issue and what happens now, so they turn into
-XPASS failures once fixed; those that only fail after minutes of compute do not run
-(``xfail(run=False)``).  The fault tests (signals during the work) are in ``test_faults.py``.
+Every case passes; none is marked as an expected failure.  The fault tests (signals
+during the work) are in ``test_faults.py``.
 """
 
 from __future__ import annotations
@@ -18,10 +16,7 @@ from __future__ import annotations
 import math
 import os
 import re
-import signal
-import subprocess
 import sys
-import time
 import traceback
 import warnings
 from dataclasses import dataclass
@@ -123,14 +118,6 @@ def verify_case(id, *extra, marks=()):
                                _write(d, "scenarios.toml", SCENARIO), *extra], tuple(marks))
 
 
-def xfail(reason: str):
-    return pytest.mark.xfail(strict=True, reason=reason)
-
-
-def slow_xfail(reason: str):
-    return pytest.mark.xfail(run=False, reason=reason)
-
-
 TOO_LONG = "a" * 200_000
 
 CASES = [
@@ -216,8 +203,7 @@ CASES = [
     scenario_case("scenarios: unknown kind", r"^kind = .*$", 'kind = "earthquake"'),
     scenario_case("scenarios: mode 9", r"^mode = .*$", "mode = 9"),
     scenario_case("scenarios: beats negative", r"^beats = .*$", "beats = -1"),
-    scenario_case("scenarios: beats 1e9", r"^beats = .*$", "beats = 1000000000",
-                  slow_xfail("arguments validated late: a billion beats is simulated (minutes to hours)")),
+    scenario_case("scenarios: beats 1e9", r"^beats = .*$", "beats = 1000000000"),
     scenario_case("scenarios: unknown key", r"^beats = .*$", "beats = 250\ncolour = 1"),
     scenario_case("scenarios: attitude limit in m", r"^attitude_limit = .*$",
                   'attitude_limit = { value = 30, unit = "m" }'),
@@ -346,8 +332,12 @@ def test_plant_shows_an_uncontrollable_mode_and_exits_0(dirs, capsys):
     """`plant` only describes: UNCONTROLLABLE on stdout and exit 0 (design, verify and report refuse)."""
     inputs, out = dirs
     path = _write(inputs, "vehicle.toml", sub(FRUIT_FLY, r"^inputs = .*$", 'inputs = ["stroke_amplitude", "stroke_offset"]'))
-    code, stdout, err = _run(["plant", path], capsys)
+    code, stdout, err = _run(["plant", path, "--no-floquet-check"], capsys)
     assert code == 0 and "UNCONTROLLABLE" in stdout and not err.strip()
+    # with the Floquet check (the default) stderr carries only its warnings, never an error
+    code, stdout, err = _run(["plant", path], capsys)
+    assert code == 0 and "UNCONTROLLABLE" in stdout
+    assert all(line.startswith("mavctl: warning: ") for line in err.strip().splitlines())
 
 
 def test_the_corpus_is_large():

@@ -1,7 +1,7 @@
 """Nonlinear MPC (mavctl.controllers.nmpc) on the nonlinear averaged 6-DOF model.
 
 The assertions are invariants, not stored output: closed-loop convergence on the plant's
-own nonlinear averaged model, the input bounds, NMPC = LQR of the same linearisation up to
+own nonlinear averaged model, the input bounds, NMPC = LQR of the same linearization up to
 a difference that is second order in the state, one optimum whatever the NLP solver, the
 fallback when a solve fails, and determinism after ``reset()``.  Each vehicle's plant and
 default NMPC are built once (module scope, ~1.5 s per vehicle).
@@ -70,7 +70,7 @@ def _simulate(controller, x0, beats):
 # -- design -------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("species", SPECIES)
-def test_design_reports_the_lqr_of_its_linearisation(controllers, species):
+def test_design_reports_the_lqr_of_its_linearization(controllers, species):
     c = controllers[species]
     assert isinstance(c, NMPCController) and c.kind == "nmpc"
     assert c.stable and np.all(np.abs(c.closed_loop_eigenvalues) < 1)
@@ -86,7 +86,7 @@ def test_design_reports_the_lqr_of_its_linearisation(controllers, species):
 
 
 @pytest.mark.parametrize("species", SPECIES)
-def test_linearised_prediction_model_is_the_zoh_of_the_blade_element_plant(plants, controllers, species):
+def test_linearized_prediction_model_is_the_zoh_of_the_blade_element_plant(plants, controllers, species):
     """Quadratic wrench (exact J at hover) + exponential Euler (exact on linear systems)."""
     plant = plants[species]
     be_plant = build_plant(species, method="blade-element", model=plant.model, trim=plant.trim)

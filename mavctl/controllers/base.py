@@ -322,7 +322,7 @@ class Controller:
                          xi: np.ndarray | None = None) -> np.ndarray:
         """State error for the linear law: the horizontal position error is turned into the
         heading frame (Rz(−ψ_b)) and the heading error wrapped to (−π, π], so the law —
-        linearised about ψ_b = 0 — means the same at any heading; with the integrators ``xi``
+        linearized about ψ_b = 0 — means the same at any heading; with the integrators ``xi``
         (default: the controller's) appended under integral action."""
         x = np.asarray(x, dtype=float)
         ref = np.zeros(len(STATES)) if reference is None else np.asarray(reference, dtype=float)
@@ -359,7 +359,7 @@ class Controller:
     def as_iosystem(self) -> control.StateSpace:
         """The law as a python-control system: inputs the plant's states (:data:`STATES`), outputs
         the plant's inputs, states the x, y, z integrators (``integral_x`` …); continuous, or
-        discrete at dt.  Linear: the law linearised about ψ_b = 0 (no heading-frame turn, no
+        discrete at dt.  Linear: the law linearized about ψ_b = 0 (no heading-frame turn, no
         wrap) without the conditional integration, so ``control.interconnect`` with
         ``plant.continuous()`` / ``plant.discrete(dt)`` has the design's closed-loop eigenvalues."""
         K = np.asarray(self.K, dtype=float)

@@ -16,7 +16,7 @@ aerodynamic wrench is the cycle average of the blade-element model, in one of tw
     Jacobians); H by central differences of the exact Jacobian (steps 1e-4 of U, n and
     the input half ranges; relative error ~1e-8).  At hover the prediction model
     therefore has the plant's trim (u = 0 is an equilibrium: no offset, no re-trim) and
-    exactly the plant's linearisation.
+    exactly the plant's linearization.
 ``"averaged"``
     the cycle average itself on ``BladeElementModel(vehicle, n_strips,
     points_per_halfstroke)`` of ``[nmpc]``, plus the constant wrench
@@ -34,12 +34,12 @@ stroke reversals.
 
 Discretisation (``[nmpc] integrator``, ``substeps`` per sample of ``sample_wingbeats / n``,
 the inputs held): ``"exponential-euler"`` (default) x⁺ = x + Φ₁ f(x, u), Φ₁ = ∫₀ʰ e^{As} ds
-with A the Jacobian at hover — exact on the linearisation (so the linearised prediction
+with A the Jacobian at hover — exact on the linearization (so the linearized prediction
 model is the zero-order hold of the plant's blade-element (A, B)), first order in the
 nonlinear remainder, one evaluation of the dynamics per sample; ``"exponential-rk2"``
 (Cox–Matthews ETD2RK: two evaluations, second order); ``"rk4"`` (four per substep).  The
 step is taken for the state turned to ψ_b = 0 and turned back (the hover dynamics are
-heading-invariant; Φ₁ holds the position kinematics linearised at ψ_b = 0), so the
+heading-invariant; Φ₁ holds the position kinematics linearized at ψ_b = 0), so the
 prediction, and the law, are the same at any heading.
 
 Optimal control problem
@@ -57,12 +57,12 @@ decades)::
 
 with ẽ the error the base class feeds its linear law (the horizontal position error in
 the frame of the current heading, ξ the integrators), Q, R by Bryson's rule, P the
-discrete LQR Riccati solution of the linearised prediction model (terminal cost; so near
+discrete LQR Riccati solution of the linearized prediction model (terminal cost; so near
 hover, with no bound active, the first input is the LQR input −K ẽ₀ and ``K`` of the
 controller is that LQR gain), b = ``attitude_bound``, ρ = ``soft_penalty`` and ε the
 violation as a fraction of the bound (free, quadratic penalty, as in the linear MPC; the
 problem is always feasible).  Integral action: the integrators are states of the
-prediction, updated as the base class updates them, so the NMPC's linearisation is the
+prediction, updated as the base class updates them, so the NMPC's linearization is the
 LQR's design model with integrators.  Rate limits carry the previous input as m more
 states.  Variables are ordered stage-wise, [u₀, x₁, u₁ ε₁, …, x_N], constraints [gap₀,
 path₀, gap₁, path₁, …], the layout the structure-exploiting solvers (hpipm, fatrop) need.
@@ -86,7 +86,7 @@ virtual machine).  Solver output is silenced.
 
 Failure: a solve is used when the solver reports success, or — sqpmethod only — it
 stopped at its iteration budget or on a vanishing step (:data:`SQP_BUDGET`; every SQP
-iterate solves the linearised problem), and its first input is finite and within the
+iterate solves the linearized problem), and its first input is finite and within the
 bounds.  Anything else (interior-point solvers stopped early, failed QPs, NaN in the
 model far outside its range, solver exceptions) makes the controller fall back to the
 LQR law clipped to the input (and rate) limits and cold-start the next sample; the controller

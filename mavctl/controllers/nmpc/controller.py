@@ -27,10 +27,10 @@ _IPSI = STATES.index("psi_b")
 @dataclass(frozen=True, eq=False)
 class NMPCDesign(Design):
     """An NMPC design: the :class:`~.base.Design` fields (K, eigenvalues: the discrete LQR of the
-    linearised prediction model with the same Q, R — the law near hover, z-plane) and
+    linearized prediction model with the same Q, R — the law near hover, z-plane) and
 
     prediction : PredictionModel
-    A, B : the linearised prediction model (with the integrators) K was designed on; for the
+    A, B : the linearized prediction model (with the integrators) K was designed on; for the
         default quadratic wrench model the ZOH plant of :meth:`Controller.design_model` to round-off
     Q, R, P : stage, input and terminal weights (SI, augmented with the integrators)
     ocp : OCP — the optimal-control problem and its solver
@@ -209,7 +209,7 @@ class NMPCController(Controller):
 def design_nmpc(plant: Plant, spec: ControllerSpec, *, warm_start: bool = True) -> NMPCController:
     """An NMPC controller on ``plant`` (its vehicle, trim, inputs and limits) from the spec's ``[nmpc]``.
 
-    ``K`` and ``closed_loop_eigenvalues`` are those of the discrete LQR of the linearised
+    ``K`` and ``closed_loop_eigenvalues`` are those of the discrete LQR of the linearized
     prediction model (z-plane) with the same Q, R — the NMPC's law near hover.
     """
     if not spec.discrete:

@@ -23,7 +23,7 @@ SOLVERS: tuple[str, ...] = ("sqpmethod", "ipopt", "fatrop")
 QP_SOLVERS: tuple[str, ...] = ("qrqp", "hpipm", "osqp")
 
 #: sqpmethod statuses whose iterate is used although ``success`` is false: the iteration
-#: budget (each SQP iterate solves the linearised problem; max_iterations = 1 is the
+#: budget (each SQP iterate solves the linearized problem; max_iterations = 1 is the
 #: real-time iteration) and a step below ``min_step_size`` (the QP returns no step: a KKT
 #: point to the QP solver's accuracy, which an interior-point QP reaches before tol_pr, tol_du).
 SQP_BUDGET: frozenset[str] = frozenset({"Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small"})
@@ -110,7 +110,7 @@ def _scaled(plant: Plant, opts: NMPCOptions, pm: PredictionModel, Q, R, P, K) ->
 
 def _scaled_error(sc: _Scaled, xk, ref_aug, psi):
     """ẽ as the base class forms it (scaled): the horizontal position error in the frame of the
-    heading ``psi`` [rad] (P, from the linearisation at ψ_b = 0, is not isotropic)."""
+    heading ``psi`` [rad] (P, from the linearization at ψ_b = 0, is not isotropic)."""
     e = xk[:sc.nq] - ref_aug
     ex, ey = to_heading_frame(e[_IX] * sc.sx[_IX], e[_IY] * sc.sx[_IY], psi)
     e[_IX] = ex / sc.sx[_IX]

@@ -201,7 +201,7 @@ class PredictionModel:
         raw = ca.Function("prediction_step_at_zero_heading", [x, u], [xk])
         # The hover dynamics are invariant to the heading: step the state turned to ψ_b = 0
         # (positions by Rz(−ψ_b)) and turn the result back.  This keeps the exponential
-        # schemes, whose Φ holds the kinematics (ẋ, ẏ) = Rz(ψ_b)(…) linearised at ψ_b = 0,
+        # schemes, whose Φ holds the kinematics (ẋ, ẏ) = Rz(ψ_b)(…) linearized at ψ_b = 0,
         # exactly heading-equivariant (RK4 is anyway).
         ix, iy, ipsi = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
         psi = x[ipsi]
