@@ -19,6 +19,7 @@ and matplotlib, and ``mavctl --help`` or a bad argument should not wait for them
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import traceback
 import warnings
@@ -39,9 +40,34 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
+class _HeldLogs(logging.Handler):
+    """Holds the log records that libraries emit during a command (matplotlib, for one, logs its
+    style-file complaints at import), to be shown like warnings: after success or FAIL, or with
+    ``--debug``; never as extra lines of an error."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+
 def _run(args: argparse.Namespace) -> int:
     """Run the parsed command: its exit status, errors as one line (see the module docstring)."""
     prefix = f"mavctl {args.command}"
+    held = _HeldLogs()
+    root = logging.getLogger()
+    own_handlers = bool(root.handlers)  # a caller that configured logging keeps its own output
+    if not own_handlers:
+        root.addHandler(held)
+    try:
+        return _run_held(args, prefix, held)
+    finally:
+        root.removeHandler(held)
+
+
+def _run_held(args: argparse.Namespace, prefix: str, held: _HeldLogs) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
         try:
@@ -64,6 +90,8 @@ def _run(args: argparse.Namespace) -> int:
     if code in (0, 1) or args.debug:
         for w in caught:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        for record in held.records:
+            logging.lastResort.handle(record)
     return code
 
 

@@ -241,3 +241,32 @@ def test_warnings_never_add_lines_to_an_error(monkeypatch, capsys, fails):
         assert code == 2 and err.strip().splitlines() == ["mavctl trim: error: cannot trim: planted"] and not shown
     else:
         assert code == 0 and [str(w.message) for w in shown] == ["divide by zero encountered"]
+
+
+@pytest.mark.parametrize("fails", [True, False], ids=["error path", "success"])
+def test_library_log_records_never_add_lines_to_an_error(monkeypatch, capsys, fails):
+    """A library's log record (matplotlib logs style-file complaints at import) before a refusal is
+    dropped; after a success it is shown on stderr."""
+    import logging
+
+    import mavctl.trim
+    from mavctl.errors import TrimError
+
+    class Done:
+        def to_dict(self):
+            return {}
+
+    def log_then(*a, **k):
+        logging.getLogger("some.library").warning("In classic.mplstyle: 'parseString' deprecated")
+        if fails:
+            raise TrimError("cannot trim: planted")
+        return Done()
+
+    monkeypatch.setattr(logging.getLogger(), "handlers", [])  # as in a plain `mavctl` process
+    monkeypatch.setattr(mavctl.trim, "trim", log_then)
+    code = cli.main(["trim", "fruit_fly", "--json"])
+    err = capsys.readouterr().err.strip().splitlines()
+    if fails:
+        assert code == 2 and err == ["mavctl trim: error: cannot trim: planted"]
+    else:
+        assert code == 0 and err == ["In classic.mplstyle: 'parseString' deprecated"]
