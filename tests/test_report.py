@@ -31,12 +31,12 @@ def fruit_fly_report(tmp_path_factory):
 
 def test_report_opens_with_the_expected_pages(fruit_fly_report):
     reader, pages = _text(fruit_fly_report)
-    # summary, vehicle, derivatives, modes, mode shapes, plant + 3 pages per controller
-    assert len(reader.pages) == 6 + 3 * 2
+    # summary, vehicle, derivatives, modes, averaging validity, mode shapes, plant + 3 pages per controller
+    assert len(reader.pages) == 7 + 3 * 2
     for i, text in enumerate(pages, 1):
         assert f"page {i} of {len(pages)}" in text
     assert "Verdict" in pages[0]
-    for title in ("Vehicle data", "Stability derivatives", "Open-loop hover modes", "Mode shapes",
+    for title in ("Vehicle data", "Stability derivatives", "Open-loop hover modes", "Averaging validity", "Mode shapes",
                   "Plant: control inputs", "Controller 'lqr'", "Controller 'pole_placement'"):
         assert any(title in t for t in pages), title
 
