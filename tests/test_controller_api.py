@@ -84,15 +84,20 @@ def test_design_model_is_the_specs_design_matrices(plants, time, integral):
 
 # -- gains designed elsewhere --------------------------------------------------------------
 
-@pytest.mark.parametrize("species", ["fruit_fly", "hawkmoth"])
-def test_from_gain_dlqr_equals_mavctls_discrete_lqr(plants, species):
-    plant = plants(species)
+def _dlqr_pair(plant):
+    """(mavctl's discrete LQR, the same weights' control.dlqr gain wrapped with from_gain)."""
     spec = lqr_spec("discrete")
     own = design(plant, spec)
     Q, R = bryson_weights(plant, spec)
     sysd = plant.discrete()
     K, _S, _E = control.dlqr(np.asarray(sysd.A), np.asarray(sysd.B), Q, R)
-    c = Controller.from_gain(plant, K, dt=plant.dt)
+    return own, Controller.from_gain(plant, K, dt=plant.dt)
+
+
+@pytest.mark.parametrize("species", ["fruit_fly", "hawkmoth"])
+def test_from_gain_dlqr_equals_mavctls_discrete_lqr(plants, species):
+    plant = plants(species)
+    own, c = _dlqr_pair(plant)
     assert c.kind == "from_gain" and c.spec is None and c.dt == own.dt and not c.integral
     # column by column: the states' scales span many decades
     np.testing.assert_allclose(c.K, own.K, rtol=1e-9, atol=1e-9 * np.abs(own.K).max())
@@ -220,12 +225,7 @@ def test_from_gain_dlqr_runs_like_mavctls_lqr_in_closed_loop(plants, fidelity):
     """A gain from control.dlqr wrapped with from_gain gives mavctl's own discrete LQR's
     closed-loop run (same Bryson weights) to 1e-9 of each state's scale."""
     plant = plants("fruit_fly")
-    spec = lqr_spec("discrete")
-    own = design(plant, spec)
-    Q, R = bryson_weights(plant, spec)
-    sysd = plant.discrete()
-    K, _S, _E = control.dlqr(np.asarray(sysd.A), np.asarray(sysd.B), Q, R)
-    mine = Controller.from_gain(plant, K, dt=plant.dt)
+    own, mine = _dlqr_pair(plant)
     scale = noise_scales(plant.vehicle, plant.flap_frequency)
     for scenario in (s for s in load_scenarios() if s.name in ("gust_side", "step_x")):
         a, b = simulate(mine, scenario, fidelity), simulate(own, scenario, fidelity)
