@@ -60,3 +60,26 @@ def test_a_local_dask_cluster_gives_the_pool_results():
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         on_cluster = Executor(scheduler=cluster.scheduler_address, progress=False).check().map(_square_with_pid, range(12))
     assert [r for r, _ in on_cluster] == [j * j for j in range(12)]
+
+
+def _lqr_gust_peak(source) -> float:
+    from mavctl.closed_loop import simulate
+    from mavctl.scenarios import load_scenarios
+
+    controller, plant = source.build()
+    gust = next(s for s in load_scenarios() if s.name == "gust_side")
+    return float(abs(simulate(controller, gust, "linear", plant=plant).x).max())
+
+
+def test_a_loop_rebuilt_from_its_source_runs_as_the_original():
+    from mavctl.closed_loop import simulate
+    from mavctl.controllers import Controller, design_for
+    from mavctl.scenarios import load_scenarios
+    from mavctl.sources import LoopSource
+
+    controller = design_for("fruit_fly", "lqr")
+    source = LoopSource.of(controller)
+    assert LoopSource.of(Controller.from_gain(controller.plant, controller.K[:, :12])) is None
+    gust = next(s for s in load_scenarios() if s.name == "gust_side")
+    here = float(abs(simulate(controller, gust, "linear").x).max())
+    assert Executor(workers=2, progress=False).map(_lqr_gust_peak, [source, source]) == [here, here]
