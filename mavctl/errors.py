@@ -30,3 +30,7 @@ class NotStabilizableError(MavctlError, ValueError):
 
 class ArgumentError(MavctlError, ValueError):
     """A function or CLI argument is outside what is allowed."""
+
+
+class ExportError(MavctlError, ValueError):
+    """An exported controller cannot be written, built or loaded, or was made from another spec or vehicle."""

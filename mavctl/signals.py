@@ -14,6 +14,10 @@ LONGITUDINAL: tuple[str, ...] = ("u", "w", "q", "theta_b")
 LATERAL: tuple[str, ...] = ("v", "p", "r", "phi_b")
 SUBSYSTEMS: dict[str, tuple[str, ...]] = {"longitudinal": LONGITUDINAL, "lateral": LATERAL}
 
+#: SI unit of each state (perturbations from the hover trim).
+STATE_UNITS: dict[str, str] = {**dict.fromkeys(("u", "v", "w"), "m/s"), **dict.fromkeys(("p", "q", "r"), "rad/s"),
+                               **dict.fromkeys(("phi_b", "theta_b", "psi_b"), "rad"), **dict.fromkeys(("x", "y", "z"), "m")}
+
 #: Index of each state in :data:`STATES`.
 STATE_INDEX: dict[str, int] = {s: i for i, s in enumerate(STATES)}
 

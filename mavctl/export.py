@@ -1,0 +1,444 @@
+"""A controller as a self-contained package for the robot: ``controller.json`` and C99 sources.
+
+:func:`export_controller` writes, into one directory,
+
+- ``controller.json`` — everything needed to run the law anywhere: states and inputs with
+  units, the trim kinematics, the state scales and limits, the sample time, the law (K, the
+  integrators and their anti-windup rule; for MPC/NMPC their problem data), the mavctl
+  version, the SHA-256 of each input file and ``spec_hash`` (:func:`law_hash`);
+- with ``fmt="c"``: ``mavctl_controller.h`` (the C API below), the law's C sources
+  (:mod:`mavctl.export_linear` for LQR, pole placement and ``from_gain`` laws;
+  ``mavctl.export_mpc`` / ``mavctl.export_nmpc`` for MPC and NMPC), ``mavctl_hash.c``, a
+  ``Makefile`` and a ``main.c`` example.
+
+The C API (``mavctl_controller.h``)::
+
+    int  mavctl_init(void);     /* 0 on success; static storage only; calls mavctl_reset */
+    void mavctl_reset(void);    /* integrators, warm starts, previous input cleared */
+    int  mavctl_step(const mavctl_real state[MAVCTL_NX], const mavctl_real reference[MAVCTL_NX],
+                     mavctl_real inputs[MAVCTL_NU]);
+         /* 0 solved, 1 fell back to the saturated LQR law (MPC/NMPC), -1 state or reference
+            refused (not finite, or beyond 1e6 x its scale; inputs not written);
+            reference NULL: hover at the origin */
+    const char *mavctl_spec_hash(void);   /* controller.json's spec_hash */
+
+``mavctl_real`` is ``double``, or ``float`` with ``precision="single"`` (all arithmetic in it).
+The Makefile compiles mavctl's own files (``mavctl_*.c``, ``main.c``) with
+``-std=c99 -Wall -Wextra -Werror -O2`` and any exported solver sources with ``-std=c99 -O2``
+(their own code, whose warnings are not ours to fix), plus the generator's extra flags.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import __version__
+from ._json import dumps
+from ._schema import shown_text
+from .controllers.base import INTEGRATED, STATE_LIMIT, Controller
+from .errors import ExportError
+from .scales import state_scales
+from .signals import INPUT_UNITS, STATE_UNITS, STATES
+
+__all__ = ["CSources", "ExportResult", "FORMATS", "PRECISIONS", "c_array", "c_literal", "check_export_directory",
+           "controller_hash", "controller_json", "export_controller", "header_text", "law_hash"]
+
+FORMATS: tuple[str, ...] = ("c", "json")
+PRECISIONS: tuple[str, ...] = ("double", "single")
+#: the file names of a package
+JSON_FILE, HEADER_FILE, HASH_FILE = "controller.json", "mavctl_controller.h", "mavctl_hash.c"
+#: flags of mavctl's own C files, and of exported solver code
+STRICT_CFLAGS: tuple[str, ...] = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
+VENDOR_CFLAGS: tuple[str, ...] = ("-std=c99", "-O2")
+#: the export format this module writes (controller.json "schema")
+SCHEMA = 1
+#: the controller kinds and the module (and function) that writes their C
+GENERATORS: dict[str, tuple[str, str]] = {
+    "lqr": ("mavctl.export_linear", "linear_sources"), "pole_placement": ("mavctl.export_linear", "linear_sources"),
+    "from_gain": ("mavctl.export_linear", "linear_sources"), "open_loop": ("mavctl.export_linear", "linear_sources"),
+    "mpc": ("mavctl.export_mpc", "mpc_sources"), "nmpc": ("mavctl.export_nmpc", "nmpc_sources")}
+#: the module (and function) that adds a kind's own problem data to controller.json
+JSON_EXTRAS: dict[str, tuple[str, str]] = {"mpc": ("mavctl.export_mpc", "mpc_json"),
+                                           "nmpc": ("mavctl.export_nmpc", "nmpc_json")}
+
+
+@dataclass(frozen=True)
+class CSources:
+    """The C of one law, as a generator returns it.
+
+    files : relative path -> text, written into the package directory
+    sources : the .c files to compile (relative paths)
+    include_dirs : relative include directories
+    cflags : extra compiler flags (for every file)
+    """
+
+    files: dict[str, str]
+    sources: tuple[str, ...]
+    include_dirs: tuple[str, ...]
+    cflags: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What :func:`export_controller` wrote: the directory, its files (relative), the law's hash."""
+
+    directory: Path
+    files: tuple[str, ...]
+    spec_hash: str
+    kind: str
+    fmt: str
+    precision: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"directory": str(self.directory), "files": list(self.files), "spec_hash": self.spec_hash,
+                "kind": self.kind, "format": self.fmt, "precision": self.precision}
+
+
+# -- hashes -----------------------------------------------------------------------------
+
+def law_hash(spec: bytes, vehicle: bytes, version: str = __version__, extra: bytes = b"") -> str:
+    """SHA-256 (hex) of what defines an exported law: the spec's bytes, the vehicle's bytes, the
+    mavctl version and ``extra`` (each part length-prefixed, so no two inputs collide)."""
+    h = hashlib.sha256()
+    for part in (spec, vehicle, version.encode(), extra):
+        h.update(len(part).to_bytes(8, "little"))
+        h.update(part)
+    return h.hexdigest()
+
+
+def _file_bytes(path: str | None) -> bytes:
+    if not path:
+        return b""
+    try:
+        return Path(path).read_bytes()
+    except OSError:
+        return b""
+
+
+def _canonical(obj: Any) -> bytes:
+    return json.dumps(obj, sort_keys=True, default=repr).encode()
+
+
+def controller_hash(controller: Controller) -> str:
+    """:func:`law_hash` of a controller: its spec file's bytes (and the spec as loaded, so an
+    in-memory change counts), its vehicle file's bytes (and the vehicle as loaded), the plant's
+    method and inputs; for a gain designed elsewhere the gain itself and dt in place of a spec."""
+    spec, plant = controller.spec, controller.plant
+    if spec is not None:
+        described = {k: v for k, v in dataclasses.asdict(spec).items() if k != "path"}
+        spec_bytes = _file_bytes(spec.path) + b"\0" + _canonical(described)
+    else:
+        spec_bytes = _canonical({"kind": controller.kind, "name": controller.name, "dt": controller.dt,
+                                 "K": np.asarray(controller.K, dtype=float).tolist()})
+    vehicle = {k: v for k, v in dataclasses.asdict(plant.vehicle).items() if k != "path"}
+    vehicle_bytes = _file_bytes(plant.vehicle.path) + b"\0" + _canonical(vehicle)
+    return law_hash(spec_bytes, vehicle_bytes, extra=_canonical({"method": plant.method, "inputs": plant.inputs}))
+
+
+def _input_files(controller: Controller, extra: Sequence[str | Path]) -> dict[str, dict[str, str]]:
+    """{role: {path, sha256}} of the spec, the vehicle and ``extra`` files."""
+    out = {}
+    named = [("spec", getattr(controller.spec, "path", None)), ("vehicle", controller.plant.vehicle.path)]
+    named += [(f"input_{k}", str(p)) for k, p in enumerate(extra)]
+    for role, path in named:
+        if path and Path(path).is_file():
+            out[role] = {"path": str(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest()}
+    return out
+
+
+# -- controller.json --------------------------------------------------------------------
+
+def _law(controller: Controller) -> dict[str, Any]:
+    return {
+        "form": "u = -K e, e = (x - x_ref with psi_b error wrapped to [-pi, pi) and the x, y error turned "
+                "into the heading frame Rz(-psi_b)) followed by the integrators (integral action)",
+        "K": np.asarray(controller.K, dtype=float).tolist(),
+        "K_columns": controller.states,
+        "integral_action": controller.integral,
+        "integrated_states": list(INTEGRATED) if controller.integral else [],
+        "integrator_update": "xi += sample_time * e[x, y, z] (heading frame)",
+        "anti_windup": "conditional integration: the integrators hold while any command is outside "
+                       "[min, max] of its input",
+        "saturation": "the command is not clipped by the law; the actuators clip it to [min, max] and "
+                      "to rate * sample_time from the previous applied input",
+    }
+
+
+def controller_json(controller: Controller, precision: str = "double") -> dict[str, Any]:
+    """The content of ``controller.json`` (without ``input_files``, which :func:`export_controller` adds)."""
+    plant = controller.plant
+    data: dict[str, Any] = {
+        "schema": SCHEMA, "format": "mavctl-controller", "mavctl_version": __version__,
+        "controller": controller.name, "kind": controller.kind, "plant": plant.vehicle.name,
+        "design_model": controller.design_model_name, "precision": precision,
+        "states": [{"name": s, "unit": STATE_UNITS[s]} for s in STATES],
+        "inputs": [{"name": n, "unit": INPUT_UNITS.get(n, ""), **v} for n, v in plant.limits.to_dict().items()],
+        "trim": plant.trim.to_dict(),
+        "scaling": {"state_scales": state_scales(plant.vehicle, plant.flap_frequency).tolist(),
+                    "state_scales_are": "U, U, U, n, n, n, 1 rad, 1 rad, 1 rad, R, R, R",
+                    "state_limit": STATE_LIMIT,
+                    "state_limit_is": "a state or reference beyond state_limit x its scale is refused"},
+        "dt": controller.dt, "sample_time": controller.sample_time, "sample_wingbeats": controller.sample_wingbeats,
+        "wingbeat": plant.dt, "law": _law(controller),
+        "spec_hash": controller_hash(controller),
+    }
+    if controller.kind in JSON_EXTRAS:
+        data.update(_generator(JSON_EXTRAS, controller.kind)(controller))
+    return data
+
+
+# -- C ----------------------------------------------------------------------------------
+
+def c_literal(value: float, precision: str = "double") -> str:
+    """``value`` as a C floating literal of the precision (round-trip exact; ``f`` suffix for float)."""
+    v = float(value) if precision == "double" else float(np.float32(value))
+    if not np.isfinite(v):
+        raise ExportError(f"cannot write {v} as a C constant: the law's data must be finite")
+    text = repr(v)
+    return text + ("f" if precision == "single" else "")
+
+
+def c_array(values: Any, precision: str = "double", indent: str = "    ") -> str:
+    """A C initializer ``{…}`` of a 1-D or 2-D array of numbers."""
+    a = np.asarray(values, dtype=float)
+    if a.ndim == 1:
+        return "{" + ", ".join(c_literal(v, precision) for v in a) + "}"
+    rows = (f"{indent}" + c_array(row, precision) for row in a)
+    return "{\n" + ",\n".join(rows) + "\n}"
+
+
+def header_text(controller: Controller, precision: str) -> str:
+    """``mavctl_controller.h``: the C API (see the module docstring) for this controller's inputs."""
+    real = "double" if precision == "double" else "float"
+    inputs = "\n".join(f" *   {k}: {n} [{INPUT_UNITS.get(n, '')}]" for k, n in enumerate(controller.inputs))
+    return f"""/* mavctl_controller.h -- generated by mavctl {__version__}: controller "{controller.name}"
+ * ({controller.kind}) for {controller.plant.vehicle.name}.  C99, static storage only.
+ * state and reference: the 12 states u v w p q r phi_b theta_b psi_b x y z, SI perturbations
+ * from the hover trim (m/s, rad/s, rad, m; world z up).  inputs, SI perturbations from trim:
+{inputs}
+ * Call mavctl_step once every {controller.sample_time!r} s ({controller.sample_wingbeats} wingbeat(s)). */
+#ifndef MAVCTL_CONTROLLER_H
+#define MAVCTL_CONTROLLER_H
+
+#define MAVCTL_NX 12
+#define MAVCTL_NU {len(controller.inputs)}
+#define MAVCTL_SINGLE_PRECISION {int(precision == "single")}
+#define MAVCTL_STEP_SOLVED 0
+#define MAVCTL_STEP_FALLBACK 1
+#define MAVCTL_STEP_REFUSED (-1)
+
+typedef {real} mavctl_real;
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+/* 0 on success; sets up the static storage and calls mavctl_reset. */
+int mavctl_init(void);
+/* Clears the integrators, warm starts and previous input. */
+void mavctl_reset(void);
+/* inputs for state (and reference; NULL: hover at the origin).  Returns MAVCTL_STEP_SOLVED,
+ * MAVCTL_STEP_FALLBACK (MPC/NMPC: the saturated LQR law, as in Python) or MAVCTL_STEP_REFUSED
+ * (a state or reference entry not finite or beyond 1e6 x its scale; inputs not written). */
+int mavctl_step(const mavctl_real state[MAVCTL_NX], const mavctl_real reference[MAVCTL_NX],
+                mavctl_real inputs[MAVCTL_NU]);
+/* SHA-256 (hex) of the spec, vehicle and mavctl version the law was made from (controller.json spec_hash). */
+const char *mavctl_spec_hash(void);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* MAVCTL_CONTROLLER_H */
+"""
+
+
+def _hash_source(spec_hash: str) -> str:
+    return (f'/* generated by mavctl {__version__} */\n#include "{HEADER_FILE}"\n\n'
+            f'const char *mavctl_spec_hash(void)\n{{\n    return "{spec_hash}";\n}}\n')
+
+
+def is_own_source(path: str) -> bool:
+    """Whether a source is mavctl's own (strict flags) rather than exported solver code."""
+    name = Path(path).name
+    return name.startswith("mavctl_") or name == "main.c"
+
+
+def _generator(table: dict[str, tuple[str, str]], kind: str):
+    module, function = table[kind]
+    try:
+        return getattr(importlib.import_module(module), function)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:
+            raise
+        raise ExportError(f"export of {kind} controllers is not yet available ({module} is missing)") from None
+
+
+def c_sources(controller: Controller, precision: str = "double") -> CSources:
+    """The C of ``controller``'s law by its kind (:data:`GENERATORS`), with the header and the hash file."""
+    if controller.kind not in GENERATORS:
+        raise ExportError(f"controller {controller.name!r}: kind {controller.kind!r} cannot be exported "
+                          f"(exportable: {', '.join(GENERATORS)})")
+    law = _generator(GENERATORS, controller.kind)(controller, precision)
+    files = {HEADER_FILE: header_text(controller, precision), **law.files,
+             HASH_FILE: _hash_source(controller_hash(controller))}
+    return CSources(files=files, sources=tuple(law.sources) + (HASH_FILE,), include_dirs=law.include_dirs,
+                    cflags=law.cflags)
+
+
+def makefile_text(sources: CSources) -> str:
+    """A Makefile: ``make`` builds ``mavctl_example`` (main.c) and ``libmavctl_controller.a``."""
+    objects = [f"build/{s[:-2].replace('/', '_')}.o" for s in sources.sources]
+    includes = " ".join(f"-I{d}" for d in ("." ,) + tuple(sources.include_dirs))
+    extra = " ".join(sources.cflags)
+    rules = []
+    for src, obj in zip(sources.sources, objects):
+        flags = "$(STRICT)" if is_own_source(src) else "$(VENDOR)"
+        rules.append(f"{obj}: {src} {HEADER_FILE}\n\t@mkdir -p build\n\t$(CC) {flags} $(EXTRA) $(INCLUDES) -c {src} -o {obj}\n")
+    return f"""# generated by mavctl {__version__}.  make: the example program and the static library.
+# mavctl's own files build with -Werror; exported solver code (if any) with relaxed warnings.
+CC = gcc
+STRICT = {' '.join(STRICT_CFLAGS)}
+VENDOR = {' '.join(VENDOR_CFLAGS)}
+EXTRA = {extra}
+INCLUDES = {includes}
+OBJECTS = {' '.join(objects)}
+
+all: mavctl_example libmavctl_controller.a
+
+mavctl_example: build/main.o $(OBJECTS)
+\t$(CC) -o $@ build/main.o $(OBJECTS) -lm
+
+libmavctl_controller.a: $(OBJECTS)
+\tar rcs $@ $(OBJECTS)
+
+build/main.o: main.c {HEADER_FILE}
+\t@mkdir -p build
+\t$(CC) $(STRICT) $(EXTRA) $(INCLUDES) -c main.c -o build/main.o
+
+{chr(10).join(rules)}
+clean:
+\trm -rf build mavctl_example libmavctl_controller.a
+
+.PHONY: all clean
+"""
+
+
+def main_text(controller: Controller, precision: str) -> str:
+    """``main.c``: one step from a rolled hover, the command clipped as the actuators do."""
+    lim = controller.plant.limits
+    rate = np.where(np.isfinite(lim.rate), lim.rate * controller.sample_time, 1e30)
+    return f"""/* main.c -- generated by mavctl {__version__}: the smallest use of the exported controller. */
+#include <stdio.h>
+#include "{HEADER_FILE}"
+
+static const double LOWER[MAVCTL_NU] = {c_array(lim.lower)};
+static const double UPPER[MAVCTL_NU] = {c_array(lim.upper)};
+static const double STEP_LIMIT[MAVCTL_NU] = {c_array(rate)};  /* rate x sample time */
+
+int main(void)
+{{
+    mavctl_real state[MAVCTL_NX] = {{0}};
+    mavctl_real inputs[MAVCTL_NU];
+    double previous[MAVCTL_NU] = {{0}};
+    int k, status;
+    if (mavctl_init() != 0) return 1;
+    state[6] = (mavctl_real)0.1;   /* phi_b = 0.1 rad */
+    status = mavctl_step(state, NULL, inputs);
+    printf("spec %s, status %d\\n", mavctl_spec_hash(), status);
+    for (k = 0; k < MAVCTL_NU; ++k) {{
+        double u = (double)inputs[k];          /* the actuators clip: range, then rate */
+        u = u < LOWER[k] ? LOWER[k] : (u > UPPER[k] ? UPPER[k] : u);
+        if (u > previous[k] + STEP_LIMIT[k]) u = previous[k] + STEP_LIMIT[k];
+        if (u < previous[k] - STEP_LIMIT[k]) u = previous[k] - STEP_LIMIT[k];
+        printf("input %d: command %.9g, applied %.9g\\n", k, (double)inputs[k], u);
+    }}
+    return status < 0;
+}}
+"""
+
+
+# -- the package ------------------------------------------------------------------------
+
+def check_export_directory(directory: str | Path) -> Path:
+    """Refuse an output directory before any compute: it must be a directory or not exist, in an
+    existing, writable parent.  Nothing is created here."""
+    text = str(directory)
+    if not text.strip():
+        raise ExportError("-o: the output directory is empty; give a directory for the package")
+    out = Path(text)
+    quoted = shown_text(text)
+    if out.exists() and not out.is_dir():
+        raise ExportError(f"{quoted}: exists and is not a directory; give a directory for the package")
+    parent = out.resolve().parent
+    if not parent.is_dir():
+        raise ExportError(f"{quoted}: the directory {shown_text(parent)} does not exist (create it first)")
+    target = out if out.exists() else parent
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise ExportError(f"{quoted}: cannot write in {shown_text(target)}")
+    return out
+
+
+def _check_choices(fmt: str, precision: str) -> None:
+    if fmt not in FORMATS:
+        raise ExportError(f"format {fmt!r} is not known (allowed: {', '.join(FORMATS)})")
+    if precision not in PRECISIONS:
+        raise ExportError(f"precision {precision!r} is not known (allowed: {', '.join(PRECISIONS)})")
+
+
+def package_files(controller: Controller, fmt: str = "c", precision: str = "double",
+                  inputs_files: Sequence[str | Path] = ()) -> dict[str, str]:
+    """Relative path -> text of every file of the package (see the module docstring)."""
+    _check_choices(fmt, precision)
+    data = controller_json(controller, precision)
+    data["input_files"] = _input_files(controller, inputs_files)
+    files: dict[str, str] = {}
+    if fmt == "c":
+        sources = c_sources(controller, precision)
+        data["build"] = {"sources": list(sources.sources), "include_dirs": list(sources.include_dirs),
+                         "cflags": list(sources.cflags), "strict_cflags": list(STRICT_CFLAGS),
+                         "vendor_cflags": list(VENDOR_CFLAGS), "libraries": ["m"]}
+        files.update(sources.files)
+        files["Makefile"] = makefile_text(sources)
+        files["main.c"] = main_text(controller, precision)
+    files[JSON_FILE] = dumps(data) + "\n"
+    return files
+
+
+def export_controller(controller: Controller, directory: str | Path, *, fmt: str = "c", precision: str = "double",
+                      inputs_files: Sequence[str | Path] = ()) -> ExportResult:
+    """Write the package of ``controller`` into ``directory`` (created if missing; files of an
+    earlier export replaced, ``controller.json`` last).  Every file is written to a temporary
+    directory beside it first, so a failure leaves nothing half-written."""
+    out = check_export_directory(directory)
+    files = package_files(controller, fmt, precision, inputs_files)
+    staging = out.resolve().parent / f".{out.name}.{os.getpid()}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        for rel, text in files.items():
+            path = staging / rel
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text)
+        if not out.exists():
+            os.rename(staging, out)
+        else:
+            for rel in sorted(files, key=lambda r: r == JSON_FILE):
+                (out / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(staging / rel, out / rel)
+    except OSError as exc:
+        raise ExportError(f"{shown_text(out)}: cannot write the package: {exc.strerror or shown_text(exc)}") from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    spec_hash = json.loads(files[JSON_FILE])["spec_hash"]
+    return ExportResult(directory=out, files=tuple(files), spec_hash=spec_hash, kind=controller.kind, fmt=fmt,
+                        precision=precision)
