@@ -18,8 +18,9 @@ from ._cli_types import check_scheduler
 from ._json import dumps
 from ._output import report_targets
 from .errors import ArgumentError, MavctlError
-from .formatting import (format_analysis, format_design, format_floquet, format_periodic_trim, format_plant,
-                         format_trim, format_verification)
+from .formatting import (format_analysis, format_design, format_export, format_floquet,
+                         format_implementation_comparison, format_periodic_trim, format_plant, format_trim,
+                         format_verification)
 from .signals import parse_fidelities
 from .vehicle import load_vehicle
 
@@ -139,6 +140,21 @@ def _select_scenarios(file: str | None, names: list[str] | None):
     return [known[n] for n in names]
 
 
+def _implementation(args: argparse.Namespace) -> str | None:
+    """The export directory of ``--controller-impl c DIR`` (checked to hold a C export), or None for python."""
+    impl = args.controller_impl
+    if impl == ["python"]:
+        if args.compare_impl:
+            raise ArgumentError("--compare-impl compares the C law with the Python one: give --controller-impl c DIR")
+        return None
+    if impl[0] != "c" or len(impl) != 2:
+        raise ArgumentError(f"--controller-impl: expected 'python' or 'c DIR', got {' '.join(impl)!r}")
+    from .sil import read_package
+
+    read_package(impl[1])
+    return impl[1]
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     from .closed_loop import SimulationOptions
     from .controllers import design_for
@@ -147,16 +163,33 @@ def cmd_verify(args: argparse.Namespace) -> int:
     fidelities = parse_fidelities(args.fidelity)
     scenarios = _select_scenarios(args.scenarios, args.scenario)
     check_scheduler(args.scheduler)
+    export_dir = _implementation(args)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
-    controller = design_for(args.plant, args.spec)
-    result = verify(controller, scenarios, fidelities, options, margins=not args.no_margins,
+    controller = law = design_for(args.plant, args.spec)
+    if export_dir is not None:
+        from .sil import load
+
+        law = load(export_dir, controller)
+    result = verify(law, scenarios, fidelities, options, margins=not args.no_margins,
                     monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
                     scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty())
+    differences = None
+    if args.compare_impl:
+        from .sil import compare
+
+        differences = compare(controller, law, scenarios, fidelities, options)
+    agree = differences is None or all(d.agrees for d in differences)
     if args.json:
-        print_json(result.to_dict())
+        data = result.to_dict()
+        data["implementation"] = "python" if export_dir is None else "c"
+        if differences is not None:
+            data["implementation_comparison"] = [d.to_dict() for d in differences]
+        print_json(data)
     else:
         print(format_verification(result))
-    return 0 if result.passed else 1
+        if differences is not None:
+            print("\n" + format_implementation_comparison(differences))
+    return 0 if result.passed and agree else 1
 
 
 # -- report ---------------------------------------------------------------------------
@@ -205,4 +238,20 @@ def cmd_envelope(args: argparse.Namespace) -> int:
         print_json(env.to_dict())
     else:
         print(format_envelope(env))
+    return 0
+
+
+# -- export ---------------------------------------------------------------------------
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from .controllers import design_for
+    from .export import check_export_directory, export_controller
+
+    check_export_directory(args.output)
+    controller = design_for(args.plant, args.spec)
+    result = export_controller(controller, args.output, fmt=args.format, precision=args.precision)
+    if args.json:
+        print_json(result.to_dict())
+    else:
+        print(format_export(result))
     return 0

@@ -132,6 +132,14 @@ def _add_verify(sub) -> None:
                    help="run the Monte Carlo on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, "
                         "connected to and checked before any compute (needs mavctl[dask]; the scheduler must "
                         "be trusted: results travel by pickle)")
+    p.add_argument("--controller-impl", nargs="+", default=["python"], metavar=("IMPL", "DIR"),
+                   help="which implementation runs in the closed loop: python (default), or c DIR: the C "
+                        "exported by mavctl export into DIR, compiled with gcc and loaded with ctypes (refused "
+                        "when DIR was exported from another spec or vehicle)")
+    p.add_argument("--compare-impl", action="store_true",
+                   help="with --controller-impl c DIR: also step the Python law beside the C one on the same "
+                        "states and report the largest input difference per run (a difference beyond the "
+                        "tolerance fails)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_verify)
 
@@ -187,6 +195,25 @@ def _add_envelope(sub) -> None:
     p.set_defaults(func=commands.cmd_envelope)
 
 
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="export a controller as a package for the robot: controller.json and C99",
+                       description="Design the controller and write a self-contained package into DIR: "
+                                   "controller.json (states, inputs with units, trim, scaling, limits, the law, "
+                                   "hashes of the input files), mavctl_controller.h/.c (C99, no dynamic "
+                                   "allocation), a Makefile and a main.c example. Exit status 0, 2 for bad input.")
+    _plant_argument(p)
+    p.add_argument("spec", metavar="CONTROLLER_SPEC", help="bundled controller spec name or path to a spec TOML file")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="the package directory (created when missing, in an existing writable directory; "
+                        "files of an earlier export in it are replaced)")
+    p.add_argument("--format", choices=("c", "json"), default="c",
+                   help="c: controller.json and the C sources (default); json: controller.json only")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="the C type of all arithmetic: double (default) or single (float)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=commands.cmd_export)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="mavctl", description=(
         "Hover controller design for flapping-wing micro air vehicles: flapping damping "
@@ -197,6 +224,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the traceback of an unexpected error (exit status 3) and every warning")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for add in (_add_analyze, _add_trim, _add_plant, _add_design, _add_verify, _add_envelope, _add_report):
+    for add in (_add_analyze, _add_trim, _add_plant, _add_design, _add_verify, _add_envelope, _add_export, _add_report):
         add(sub)
     return parser

@@ -314,3 +314,27 @@ def format_periodic_trim(pt) -> str:
              "  in-beat peak-to-peak of the body states (SI: m/s, rad/s, rad):"]
     lines += [f"    {s:8} {v:12.4g}" for s, v in pt.peak_to_peak.items()]
     return "\n".join(lines)
+
+
+def format_export(result) -> str:
+    """The text ``mavctl export`` prints for a :class:`~mavctl.export.ExportResult`."""
+    lines = [f"{result.directory}: {result.kind} controller exported ({result.fmt}, {result.precision} precision)"]
+    lines += [f"  {name}" for name in result.files]
+    lines += [f"spec_hash {result.spec_hash}"]
+    if result.fmt == "c":
+        lines += [f"build: make -C {result.directory}   (gcc -std=c99 -Wall -Wextra -Werror; links with -lm)"]
+    return "\n".join(lines)
+
+
+def format_implementation_comparison(differences: Sequence) -> str:
+    """``mavctl verify --compare-impl``: per run, the largest |u_C − u_Python| (a list of
+    :class:`~mavctl.sil.ImplementationDifference`)."""
+    width = max([len(d.scenario) for d in differences] + [8])
+    lines = ["C against Python, stepped on the same states (largest input difference; share of the tolerance)"]
+    for d in differences:
+        lines.append(f"  {d.scenario:{width}} {d.fidelity:9} {d.largest_input_difference:9.2e}  "
+                     f"{d.largest_share:7.1%}  {'equal' if d.agrees else 'DIFFERENT'}")
+    worst = max(differences, key=lambda d: d.largest_share)
+    lines.append(f"implementations {'agree' if all(d.agrees for d in differences) else 'DIFFER'} "
+                 f"(worst {worst.largest_input_difference:.2e} in {worst.scenario} [{worst.fidelity}])")
+    return "\n".join(lines)
