@@ -121,8 +121,10 @@ class CController:
     returned 1 (MPC/NMPC fell back to the saturated LQR law) counts in :attr:`fallback_counts`.
     """
 
-    def __init__(self, library: Path, package: dict[str, Any], python: Controller | None = None):
+    def __init__(self, library: Path, package: dict[str, Any], python: Controller | None = None,
+                 directory: Path | None = None):
         self.package = package
+        self.directory = directory
         self.python = python
         self.precision = package["precision"]
         self.inputs = tuple(i["name"] for i in package["inputs"])
@@ -197,7 +199,7 @@ def load(directory: str | Path, controller: Controller | None = None) -> CContro
         if package.get("spec_hash") != expected:
             raise ExportError(f"export in {shown_text(directory)} was made from a different spec/vehicle (hash "
                               f"{str(package.get('spec_hash'))[:12]}…, this controller's {expected[:12]}…), re-export")
-    c = CController(build_shared_library(directory), package, controller)
+    c = CController(build_shared_library(directory), package, controller, Path(directory))
     if c.spec_hash != package.get("spec_hash"):
         raise ExportError(f"export in {shown_text(directory)}: the C sources (hash {c.spec_hash[:12]}…) and "
                           f"{JSON_FILE} ({str(package.get('spec_hash'))[:12]}…) are from different exports, re-export")
