@@ -35,8 +35,8 @@ from .metrics import compute_metrics, verdict
 from .scenarios import Scenario, load_scenarios
 from .signals import STATES
 
-__all__ = ["CController", "ImplementationDifference", "build_shared_library", "compare", "load", "read_package",
-           "tolerance"]
+__all__ = ["CController", "ImplementationDifference", "build_shared_library", "compare", "compile_objects",
+           "link_arguments", "load", "read_package", "tolerance"]
 
 #: the largest input difference [SI] of C from Python that counts as equal, per precision: the
 #: acceptance target 1e-9 in double; in single, 1e-5 x each input's half range (float32 carries
@@ -69,15 +69,26 @@ def read_package(directory: str | Path) -> dict[str, Any]:
     return data
 
 
-def _compile(directory: Path, build: dict[str, Any], out: Path) -> None:
+def compile_objects(directory: str | Path, out: str | Path, position_independent: bool = True) -> list[Path]:
+    """Compile every source of the package in ``directory`` into object files in ``out``: mavctl's
+    own with :data:`~mavctl.export.STRICT_CFLAGS`, exported solver code with
+    :data:`~mavctl.export.VENDOR_CFLAGS`, both with the package's extra flags."""
+    directory, out = Path(directory), Path(out)
+    build = read_package(directory)["build"]
     includes = [f"-I{directory}"] + [f"-I{directory / d}" for d in build.get("include_dirs", [])]
     objects = []
     for k, src in enumerate(build["sources"]):
         flags = STRICT_CFLAGS if is_own_source(src) else VENDOR_CFLAGS
-        obj = out.parent / f"{k}_{Path(src).stem}.o"
-        _gcc([*flags, *build.get("cflags", []), "-fPIC", *includes, "-c", str(directory / src), "-o", str(obj)])
-        objects.append(str(obj))
-    _gcc(["-shared", "-o", str(out), *objects, *(f"-l{lib}" for lib in build.get("libraries", ["m"]))])
+        obj = out / f"{k}_{Path(src).stem}.o"
+        _gcc([*flags, *build.get("cflags", []), *(["-fPIC"] if position_independent else []), *includes, "-c",
+              str(directory / src), "-o", str(obj)])
+        objects.append(obj)
+    return objects
+
+
+def link_arguments(directory: str | Path) -> list[str]:
+    """The ``-l`` flags the package links with (libm)."""
+    return [f"-l{lib}" for lib in read_package(directory)["build"].get("libraries", ["m"])]
 
 
 def _gcc(arguments: list[str]) -> None:
@@ -108,7 +119,8 @@ def build_shared_library(directory: str | Path) -> Path:
         out.parent.mkdir(exist_ok=True)
         with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
             staged = Path(tmp) / out.name
-            _compile(directory, build, staged)
+            objects = compile_objects(directory, tmp)
+            _gcc(["-shared", "-o", str(staged), *map(str, objects), *link_arguments(directory)])
             os.replace(staged, out)
     return out
 
