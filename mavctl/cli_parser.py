@@ -11,7 +11,7 @@ from . import __version__
 from . import cli_commands as commands
 from ._cli_types import MAX_SAMPLES, MAX_WORKERS, integer, real, scheduler_address
 from ._schema import shown_text
-from .signals import METHODS
+from .signals import EXPORT_FORMATS, METHODS, PRECISIONS
 
 
 class Parser(argparse.ArgumentParser):
@@ -206,9 +206,9 @@ def _add_export(sub) -> None:
     p.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="the package directory (created when missing, in an existing writable directory; "
                         "files of an earlier export in it are replaced)")
-    p.add_argument("--format", choices=("c", "json"), default="c",
+    p.add_argument("--format", choices=EXPORT_FORMATS, default="c",
                    help="c: controller.json and the C sources (default); json: controller.json only")
-    p.add_argument("--precision", choices=("double", "single"), default="double",
+    p.add_argument("--precision", choices=PRECISIONS, default="double",
                    help="the C type of all arithmetic: double (default) or single (float)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_export)

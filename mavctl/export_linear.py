@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .controllers.base import INTEGRATED, STATE_LIMIT, Controller
-from .export import HEADER_FILE, CSources, c_array, c_literal
+from .export_c import HEADER_FILE, CSources, c_array, c_literal
 from .scales import state_scales
 from .signals import STATE_INDEX
 

@@ -27,6 +27,11 @@ INPUTS: tuple[str, ...] = ("stroke_amplitude", "stroke_amplitude_differential", 
 INPUT_UNITS: dict[str, str] = {"stroke_amplitude": "rad", "stroke_amplitude_differential": "rad",
                                "stroke_offset": "rad", "split_cycle_differential": "-", "flap_frequency": "Hz"}
 
+#: What ``mavctl export`` writes (C sources and controller.json, or controller.json only), and the C
+#: type of the exported arithmetic.
+EXPORT_FORMATS: tuple[str, ...] = ("c", "json")
+PRECISIONS: tuple[str, ...] = ("double", "single")
+
 #: Where the hover matrix A comes from: the paper's closed forms or the strip model.
 METHODS: tuple[str, ...] = ("analytical", "blade-element")
 

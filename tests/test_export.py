@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mavctl import __version__
-from mavctl.controllers import Controller, Design, design
+from mavctl.controllers import Controller, design
 from mavctl.controllers.spec import load_spec
 from mavctl.errors import ExportError
 from mavctl.export import CSources, controller_hash, export_controller, law_hash
