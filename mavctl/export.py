@@ -31,6 +31,7 @@ The Makefile compiles mavctl's own files (``mavctl_*.c``, ``main.c``) with
 from __future__ import annotations
 
 import dataclasses
+import glob
 import hashlib
 import importlib
 import json
@@ -44,6 +45,7 @@ import numpy as np
 
 from . import __version__
 from ._json import dumps
+from ._output import _alive as alive
 from ._schema import shown_text
 from .controllers.base import INTEGRATED, STATE_LIMIT, Controller
 from .errors import ExportError
@@ -249,14 +251,29 @@ def package_files(controller: Controller, fmt: str = "c", precision: str = "doub
     return files
 
 
+def _staging(out: Path, pid: int) -> Path:
+    """The directory beside ``out`` that process ``pid`` writes a package into before it is moved."""
+    return out.resolve().parent / f".{out.name}.{pid}.tmp"
+
+
+def _remove_stale_staging(out: Path) -> None:
+    """Remove the staging directories of ``out`` left by processes that no longer run (killed exports)."""
+    for entry in out.resolve().parent.glob(f".{glob.escape(out.name)}.*.tmp"):
+        pid = entry.name[len(out.name) + 2:-4]
+        if pid.isdigit() and entry.is_dir() and not alive(int(pid)):
+            shutil.rmtree(entry, ignore_errors=True)
+
+
 def export_controller(controller: Controller, directory: str | Path, *, fmt: str = "c", precision: str = "double",
                       inputs_files: Sequence[str | Path] = ()) -> ExportResult:
     """Write the package of ``controller`` into ``directory`` (created if missing; files of an
     earlier export replaced, ``controller.json`` last).  Every file is written to a temporary
-    directory beside it first, so a failure leaves nothing half-written."""
+    directory beside it first (``.<name>.<pid>.tmp``, removed on failure, and by the next export
+    when its process was killed), so a failure leaves nothing half-written."""
     out = check_export_directory(directory)
     files = package_files(controller, fmt, precision, inputs_files)
-    staging = out.resolve().parent / f".{out.name}.{os.getpid()}.tmp"
+    _remove_stale_staging(out)
+    staging = _staging(out, os.getpid())
     shutil.rmtree(staging, ignore_errors=True)
     try:
         for rel, text in files.items():

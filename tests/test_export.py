@@ -208,3 +208,13 @@ def test_cli_export_bad_input_is_one_line_exit_2(cli, tmp_path, args, message):
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1 and message in done.stderr
     assert not (tmp_path / "p").exists()
+
+
+def test_a_killed_exports_staging_directory_is_removed_by_the_next(lqr, tmp_path):
+    dead = 2 ** 22 + 12345          # above the largest pid Linux gives (pid_max ≤ 2**22)
+    stale = tmp_path / f".p.{dead}.tmp"
+    (stale / "sub").mkdir(parents=True)
+    mine = tmp_path / ".p.notapid.tmp"
+    mine.mkdir()
+    export_controller(lqr, tmp_path / "p")
+    assert not stale.exists() and mine.exists()
