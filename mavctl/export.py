@@ -8,7 +8,8 @@
   version, the SHA-256 of each input file and ``spec_hash`` (:func:`law_hash`);
 - with ``fmt="c"``: ``mavctl_controller.h`` (the C API below), the law's C sources
   (:mod:`mavctl.export_linear` for LQR, pole placement and ``from_gain`` laws;
-  ``mavctl.export_mpc`` / ``mavctl.export_nmpc`` for MPC and NMPC), ``mavctl_hash.c``, a
+  ``mavctl.export_mpc`` / ``mavctl.export_nmpc`` for MPC and NMPC), ``mavctl_spec_hash.h``
+  (``MAVCTL_SPEC_HASH``) and, unless the law's sources define ``mavctl_spec_hash``, ``mavctl_hash.c``; a
   ``Makefile`` and a ``main.c`` example (the law-independent C text is in :mod:`mavctl.export_c`).
 
 The C API (``mavctl_controller.h``)::
@@ -23,9 +24,10 @@ The C API (``mavctl_controller.h``)::
     const char *mavctl_spec_hash(void);   /* controller.json's spec_hash */
 
 ``mavctl_real`` is ``double``, or ``float`` with ``precision="single"`` (all arithmetic in it).
-The Makefile compiles mavctl's own files (``mavctl_*.c``, ``main.c``) with
-``-std=c99 -Wall -Wextra -Werror -O2`` and any exported solver sources with ``-std=c99 -O2``
-(their own code, whose warnings are not ours to fix), plus the generator's extra flags.
+The Makefile compiles mavctl's own files (the sources at the package's top level: ``mavctl_*.c``,
+``main.c``) with ``-std=c99 -Wall -Wextra -Werror -O2`` and exported solver code (in
+subdirectories, e.g. ``osqp/``) with ``-std=c99 -O2`` (its own code, whose warnings are not
+ours to fix), both with the generator's extra flags.
 """
 
 from __future__ import annotations
@@ -49,8 +51,9 @@ from ._output import _alive as alive
 from ._schema import shown_text
 from .controllers.base import INTEGRATED, STATE_LIMIT, Controller
 from .errors import ExportError
-from .export_c import (HASH_FILE, HEADER_FILE, JSON_FILE, STRICT_CFLAGS, VENDOR_CFLAGS, CSources, c_array, c_literal,
-                       hash_source, header_text, is_own_source, main_text, makefile_text)
+from .export_c import (HASH_FILE, HASH_HEADER, HEADER_FILE, JSON_FILE, STRICT_CFLAGS, VENDOR_CFLAGS, CSources, c_array,
+                       c_literal, defines_spec_hash, hash_header, hash_source, header_text, is_own_source, main_text,
+                       makefile_text)
 from .scales import state_scales
 from .signals import EXPORT_FORMATS, INPUT_UNITS, PRECISIONS, STATE_UNITS, STATES
 
@@ -142,8 +145,11 @@ def _input_files(controller: Controller, extra: Sequence[str | Path]) -> dict[st
 # -- controller.json --------------------------------------------------------------------
 
 def _law(controller: Controller) -> dict[str, Any]:
+    linear = controller.kind not in JSON_EXTRAS
     return {
-        "form": "u = -K e, e = (x - x_ref with psi_b error wrapped to [-pi, pi) and the x, y error turned "
+        "form": ("u = -K e" if linear else f"the {controller.kind} problem below; K is its unconstrained LQR gain, "
+                 "the saturated fallback law u = -K e") +
+                ", e = (x - x_ref with the psi_b error wrapped to [-pi, pi) and the x, y error turned "
                 "into the heading frame Rz(-psi_b)) followed by the integrators (integral action)",
         "K": np.asarray(controller.K, dtype=float).tolist(),
         "K_columns": controller.states,
@@ -198,10 +204,13 @@ def c_sources(controller: Controller, precision: str = "double") -> CSources:
         raise ExportError(f"controller {controller.name!r}: kind {controller.kind!r} cannot be exported "
                           f"(exportable: {', '.join(GENERATORS)})")
     law = _generator(GENERATORS, controller.kind)(controller, precision)
-    files = {HEADER_FILE: header_text(controller, precision), **law.files,
-             HASH_FILE: hash_source(controller_hash(controller))}
-    return CSources(files=files, sources=tuple(law.sources) + (HASH_FILE,), include_dirs=law.include_dirs,
-                    cflags=law.cflags)
+    files = {**law.files, HEADER_FILE: header_text(controller, precision),
+             HASH_HEADER: hash_header(controller_hash(controller))}
+    sources = tuple(law.sources)
+    if not defines_spec_hash(law):
+        files[HASH_FILE] = hash_source()
+        sources += (HASH_FILE,)
+    return CSources(files=files, sources=sources, include_dirs=law.include_dirs, cflags=law.cflags)
 
 
 # -- the package ------------------------------------------------------------------------

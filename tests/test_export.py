@@ -62,7 +62,7 @@ def test_package_files_and_header_api(package):
     result, data = package
     d = result.directory
     assert set(result.files) == {"controller.json", "mavctl_controller.h", "mavctl_controller.c", "mavctl_hash.c",
-                                 "Makefile", "main.c"}
+                                 "mavctl_spec_hash.h", "Makefile", "main.c"}
     header = (d / "mavctl_controller.h").read_text()
     assert "#define MAVCTL_NX 12" in header and "#define MAVCTL_NU 4" in header
     assert "typedef double mavctl_real;" in header
@@ -72,7 +72,7 @@ def test_package_files_and_header_api(package):
     source = (d / "mavctl_controller.c").read_text()
     assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", source)   # static storage only
     assert set(re.findall(r"#include <(\w+)\.h>", source)) <= {"math", "stddef"}   # libm only
-    assert data["spec_hash"] in (d / "mavctl_hash.c").read_text()
+    assert f'#define MAVCTL_SPEC_HASH "{data["spec_hash"]}"' in (d / "mavctl_spec_hash.h").read_text()
 
 
 @needs_gcc
@@ -167,13 +167,20 @@ def test_mpc_dispatch_goes_to_export_mpc(plants, monkeypatch):
     from mavctl import export
 
     calls = []
+    own = "const char *mavctl_spec_hash(void)\n{\n    return MAVCTL_SPEC_HASH;\n}\n"
     module = types.ModuleType("mavctl.export_mpc")
-    module.mpc_sources = lambda c, precision: calls.append(precision) or CSources({"mavctl_controller.c": ""},
-                                                                                    ("mavctl_controller.c",), ())
+    module.mpc_sources = lambda c, precision: calls.append(precision) or CSources({"mavctl_mpc.c": law},
+                                                                                    ("mavctl_mpc.c",), ())
     monkeypatch.setitem(sys.modules, "mavctl.export_mpc", module)
     fake = Controller(design(plants("fruit_fly"), "lqr").design, kind="mpc")
-    sources = export.c_sources(fake, "single")
-    assert calls == ["single"] and "mavctl_hash.c" in sources.sources and "mavctl_controller.h" in sources.files
+    for law, hash_file in (("", True), (own, False)):        # mavctl_hash.c unless the law defines the function
+        sources = export.c_sources(fake, "single")
+        assert ("mavctl_hash.c" in sources.sources) is hash_file and "mavctl_controller.h" in sources.files
+        assert controller_hash(fake) in sources.files["mavctl_spec_hash.h"]
+    assert calls == ["single", "single"]
+    rules = export.makefile_text(CSources({}, ("mavctl_mpc.c", "osqp/src/mavctl_workspace.c"), ("osqp",)))
+    assert "$(STRICT) $(EXTRA) $(INCLUDES) -c mavctl_mpc.c" in rules          # mavctl's own: -Werror
+    assert "$(VENDOR) $(EXTRA) $(INCLUDES) -c osqp/src/mavctl_workspace.c" in rules   # solver code: relaxed
 
 
 def test_export_onto_an_earlier_export_replaces_its_files(lqr, plants, tmp_path):
@@ -181,7 +188,7 @@ def test_export_onto_an_earlier_export_replaces_its_files(lqr, plants, tmp_path)
     other = design(plants("fruit_fly"), "pole_placement")
     result = export_controller(other, tmp_path / "p")
     assert json.loads((tmp_path / "p" / "controller.json").read_text())["spec_hash"] == result.spec_hash
-    assert result.spec_hash in (tmp_path / "p" / "mavctl_hash.c").read_text()
+    assert result.spec_hash in (tmp_path / "p" / "mavctl_spec_hash.h").read_text()
     assert [p.name for p in tmp_path.iterdir()] == ["p"]          # no staging directory left
 
 
