@@ -25,16 +25,26 @@ Recorded run
 
                                                median µs    p99 µs  med/beat  p99/beat
       lqr (double): Python step                    17.78     18.44    0.388%    0.402%
-      lqr (double): C via ctypes                    5.72      6.15    0.125%    0.134%  3x faster than Python
-      lqr (double): C alone (-O2)                   0.07      0.07    0.002%    0.002%  258x; timer overhead 19 ns included
+      lqr (double): C via ctypes                    5.72      6.15    0.125%    0.134%  speed-up over Python 3x
+      lqr (double): C alone (-O2)                   0.07      0.07    0.002%    0.002%  speed-up 258x; timer overhead 19 ns included
       lqr (single): Python step                    17.78     18.34    0.388%    0.400%
-      lqr (single): C via ctypes                    6.05      6.53    0.132%    0.142%  3x faster than Python
-      lqr (single): C alone (-O2)                   0.06      0.07    0.001%    0.001%  278x; timer overhead 20 ns included
+      lqr (single): C via ctypes                    6.05      6.53    0.132%    0.142%  speed-up over Python 3x
+      lqr (single): C alone (-O2)                   0.06      0.07    0.001%    0.001%  speed-up 278x; timer overhead 20 ns included
       pole_placement (double): Python step         17.98     18.49    0.392%    0.403%
-      pole_placement (double): C via ctypes         5.64      5.95    0.123%    0.130%  3x faster than Python
-      pole_placement (double): C alone (-O2)        0.07      0.08    0.002%    0.002%  243x; timer overhead 19 ns included
+      pole_placement (double): C via ctypes         5.64      5.95    0.123%    0.130%  speed-up over Python 3x
+      pole_placement (double): C alone (-O2)        0.07      0.08    0.002%    0.002%  speed-up 243x; timer overhead 19 ns included
       mpc: skipped (export of mpc controllers is not yet available (mavctl.export_mpc is missing))
       nmpc: skipped (export of nmpc controllers is not yet available (mavctl.export_nmpc is missing))
+
+With exportmpc's generators (a trial merge of its branch at 4dd4661; ``--kind mpc --kind nmpc``,
+load average 12.9)::
+
+      mpc (double): Python step                    54.58    126.07    1.190%    2.748%
+      mpc (double): C via ctypes                   22.32     99.22    0.486%    2.163%
+      mpc (double): C alone (-O2)                  15.21     89.54    0.332%    1.952%
+      nmpc (double): Python step                  656.69   7166.63   14.316%  156.233%
+      nmpc (double): C via ctypes                 781.92   1052.51   17.046%   22.945%
+      nmpc (double): C alone (-O2)                936.18   1028.21   20.409%   22.415%
 
 The C law itself is ~50 ns (a 4 × 15 matrix-vector product, one sin/cos and the wrap); via
 ctypes the call costs ~6 µs, nearly all of it ctypes' argument conversion.
@@ -175,9 +185,9 @@ def bench_kind(plant, kind: str, steps: int, repeats: int, precision: str, workd
     alone, overhead = time_c_alone(out, states, repeats, precision)
     label = f"{kind} ({precision})"
     return [row(f"{label}: Python step", py),
-            row(f"{label}: C via ctypes", via, f"{np.median(py) / np.median(via):.0f}x faster than Python"),
-            row(f"{label}: C alone (-O2)", alone, f"{np.median(py) / np.median(alone):.0f}x; timer overhead "
-                                                  f"{overhead * 1e9:.0f} ns included")]
+            row(f"{label}: C via ctypes", via, f"speed-up over Python {np.median(py) / np.median(via):.3g}x"),
+            row(f"{label}: C alone (-O2)", alone, f"speed-up {np.median(py) / np.median(alone):.3g}x; timer "
+                                                  f"overhead {overhead * 1e9:.0f} ns included")]
 
 
 def main(argv=None) -> int:
