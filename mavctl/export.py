@@ -159,7 +159,7 @@ def _law(controller: Controller) -> dict[str, Any]:
         "anti_windup": "conditional integration: the integrators hold while any command is outside "
                        "[min, max] of its input",
         "saturation": "the command is not clipped by the law; the actuators clip it to [min, max] and "
-                      "to rate * sample_time from the previous applied input",
+                      "to rate * sample_time from the previous applied input (rate null: no rate limit)",
     }
 
 
