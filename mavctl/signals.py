@@ -14,6 +14,10 @@ LONGITUDINAL: tuple[str, ...] = ("u", "w", "q", "theta_b")
 LATERAL: tuple[str, ...] = ("v", "p", "r", "phi_b")
 SUBSYSTEMS: dict[str, tuple[str, ...]] = {"longitudinal": LONGITUDINAL, "lateral": LATERAL}
 
+#: SI unit of each state (perturbations from the hover trim).
+STATE_UNITS: dict[str, str] = {**dict.fromkeys(("u", "v", "w"), "m/s"), **dict.fromkeys(("p", "q", "r"), "rad/s"),
+                               **dict.fromkeys(("phi_b", "theta_b", "psi_b"), "rad"), **dict.fromkeys(("x", "y", "z"), "m")}
+
 #: Index of each state in :data:`STATES`.
 STATE_INDEX: dict[str, int] = {s: i for i, s in enumerate(STATES)}
 
@@ -22,6 +26,11 @@ INPUTS: tuple[str, ...] = ("stroke_amplitude", "stroke_amplitude_differential", 
                            "split_cycle_differential")
 INPUT_UNITS: dict[str, str] = {"stroke_amplitude": "rad", "stroke_amplitude_differential": "rad",
                                "stroke_offset": "rad", "split_cycle_differential": "-", "flap_frequency": "Hz"}
+
+#: What ``mavctl export`` writes (C sources and controller.json, or controller.json only), and the C
+#: type of the exported arithmetic.
+EXPORT_FORMATS: tuple[str, ...] = ("c", "json")
+PRECISIONS: tuple[str, ...] = ("double", "single")
 
 #: Where the hover matrix A comes from: the paper's closed forms or the strip model.
 METHODS: tuple[str, ...] = ("analytical", "blade-element")
