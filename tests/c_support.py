@@ -1,0 +1,83 @@
+"""Build exported C sources (:class:`mavctl.export.CSources`) with gcc and load them with ctypes.
+
+A small harness for the tests of the exported laws until ``mavctl.sil.build_shared_library``
+(exportlin) is on main: mavctl's own files are compiled with ``-std=c99 -Wall -Wextra -Werror``,
+the vendor solver code (paths under ``osqp/`` or ``casadi/``) with ``-std=c99`` and warnings
+allowed, then linked into one shared library.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-fPIC")
+VENDOR = ("-std=c99", "-O2", "-fPIC", "-w")
+VENDOR_DIRS = ("osqp/", "casadi/")
+
+
+def write_sources(sources, directory: Path) -> Path:
+    directory = Path(directory)
+    for rel, text in sources.files.items():
+        path = directory / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    return directory
+
+
+def build(sources, directory: Path, name: str = "libmavctl.so") -> Path:
+    """Write ``sources`` into ``directory``, compile every .c, link ``name``; returns its path."""
+    directory = write_sources(sources, directory)
+    includes = [f"-I{directory / d}" for d in sources.include_dirs]
+    objects = []
+    for i, rel in enumerate(sources.sources):
+        flags = VENDOR if rel.startswith(VENDOR_DIRS) else STRICT
+        obj = directory / f"obj_{i}.o"
+        _run(["gcc", *flags, *sources.cflags, *includes, "-c", str(directory / rel), "-o", str(obj)])
+        objects.append(str(obj))
+    library = directory / name
+    _run(["gcc", "-shared", "-o", str(library), *objects, "-lm"])
+    return library
+
+
+def _run(command: list[str]) -> None:
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode:
+        raise AssertionError(f"{' '.join(command)} failed:\n{done.stderr}")
+
+
+class CLaw:
+    """The loaded library as a step function: ``step(x, reference) -> (return code, inputs)``."""
+
+    def __init__(self, library: Path, n_inputs: int, single: bool = False):
+        self.lib = ctypes.CDLL(str(library))
+        self.real = ctypes.c_float if single else ctypes.c_double
+        self.dtype = np.float32 if single else np.float64
+        self.m = n_inputs
+        pointer = ctypes.POINTER(self.real)
+        self.lib.mavctl_step.argtypes = [pointer, pointer, pointer]
+        self.lib.mavctl_step.restype = ctypes.c_int
+        self.lib.mavctl_spec_hash.restype = ctypes.c_char_p
+        assert self.lib.mavctl_init() == 0
+        self._u = np.zeros(n_inputs, dtype=self.dtype)
+        self._ptr = pointer
+
+    def reset(self) -> None:
+        self.lib.mavctl_reset()
+
+    def step(self, x, reference=None) -> tuple[int, np.ndarray]:
+        x = np.ascontiguousarray(x, dtype=self.dtype)
+        ref = None if reference is None else np.ascontiguousarray(reference, dtype=self.dtype)
+        code = self.lib.mavctl_step(x.ctypes.data_as(self._ptr),
+                                    None if ref is None else ref.ctypes.data_as(self._ptr),
+                                    self._u.ctypes.data_as(self._ptr))
+        return code, self._u.astype(float)
+
+    def last(self) -> tuple[int, int, int]:
+        """(status, iterations, fallback) of the last MPC sample (``mavctl_mpc_last``)."""
+        values = [ctypes.c_int() for _ in range(3)]
+        self.lib.mavctl_mpc_last(*[ctypes.byref(v) for v in values])
+        return tuple(v.value for v in values)
