@@ -81,3 +81,24 @@ class CLaw:
         values = [ctypes.c_int() for _ in range(3)]
         self.lib.mavctl_mpc_last(*[ctypes.byref(v) for v in values])
         return tuple(v.value for v in values)
+
+
+class CControlLaw:
+    """A loaded C law as a :class:`mavctl.controllers.ControlLaw` (runs in ``simulate``), counting
+    the samples whose return code was 1 (the saturated-LQR fallback) in ``fallback_counts``."""
+
+    def __init__(self, law: CLaw, controller):
+        self.law, self.inputs, self.dt, self.plant = law, controller.inputs, controller.dt, controller.plant
+        self.name = f"{controller.name}[C]"
+        self.fallback_counts: dict[str, int] = {}
+
+    def step(self, x, reference=None):
+        code, u = self.law.step(x, reference)
+        if code == 1:
+            self.fallback_counts["saturated LQR"] = self.fallback_counts.get("saturated LQR", 0) + 1
+        assert code in (0, 1), f"mavctl_step returned {code}"
+        return u
+
+    def reset(self):
+        self.law.reset()
+        self.fallback_counts = {}
