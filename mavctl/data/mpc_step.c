@@ -19,6 +19,7 @@
 #include "osqp.h"
 #include "mavctl_primary_workspace.h"
 #include "mavctl_mpc_data.h"
+#include "export_error.h"
 #if MPC_HAS_BACKUP
 #include "mavctl_relaxed_workspace.h"
 #endif
@@ -47,21 +48,6 @@ static mpc_qp backup = {&mavctl_relaxed_solver, MPC_R_NZ, 1, R_LOWER0, R_UPPER0,
 static mavctl_real xi[3], v_prev[MAVCTL_NU], e[MPC_NE], g[MPC_NG], c[MPC_NATT], lo0[MAVCTL_NU], hi0[MAVCTL_NU];
 static int last_status, last_iterations, last_fallback;
 
-static mavctl_real wrap_angle(mavctl_real a)   /* to [-pi, pi), as numpy's (a + pi) % 2pi - pi */
-{
-    mavctl_real r = MPC_FMOD(a + MPC_PI, MPC_TWO_PI);
-    if (r != 0 && r < 0) r += MPC_TWO_PI;
-    return r - MPC_PI;
-}
-
-static int rejected(const mavctl_real v[MAVCTL_NX])   /* non-finite or beyond STATE_LIMIT x its scale */
-{
-    int i;
-    for (i = 0; i < MAVCTL_NX; i++)
-        if (!isfinite(v[i]) || MPC_FABS(v[i]) > STATE_BOUND[i]) return 1;
-    return 0;
-}
-
 static void matvec(int rows, int cols, const mavctl_real *M, const mavctl_real *x, mavctl_real *out)
 {
     int i, j;
@@ -70,23 +56,6 @@ static void matvec(int rows, int cols, const mavctl_real *M, const mavctl_real *
         for (j = 0; j < cols; j++) s += M[i * cols + j] * x[j];
         out[i] = s;
     }
-}
-
-static void augmented_error(const mavctl_real x[MAVCTL_NX], const mavctl_real *ref)
-{
-    int i;
-    mavctl_real cp, sp, ex, ey;
-    for (i = 0; i < MAVCTL_NX; i++) e[i] = x[i] - (ref ? ref[i] : 0);
-    e[MPC_IPSI] = wrap_angle(e[MPC_IPSI]);
-    cp = MPC_COS(x[MPC_IPSI]);
-    sp = MPC_SIN(x[MPC_IPSI]);
-    ex = e[MPC_IX];
-    ey = e[MPC_IY];
-    e[MPC_IX] = cp * ex + sp * ey;
-    e[MPC_IY] = -sp * ex + cp * ey;
-#if MPC_INTEGRAL
-    for (i = 0; i < 3; i++) e[MAVCTL_NX + i] = xi[i];
-#endif
 }
 
 static void cold_start(mpc_qp *qp)   /* the unconstrained optimum (LQR sequence), zero duals */
@@ -200,8 +169,8 @@ int mavctl_step(const mavctl_real state[MAVCTL_NX], const mavctl_real reference[
     const mavctl_real *z;
     mavctl_real ke[MAVCTL_NU];
     int i, j, fallback = 0;   /* 0 the QP's solution, 1 the saturated LQR law, 2 the relaxed QP's */
-    if (rejected(state) || (reference && rejected(reference))) return -1;
-    augmented_error(state, reference);
+    if (law_rejected(state) || (reference && law_rejected(reference))) return -1;
+    law_error(state, reference, xi, e);
     matvec(MPC_NG, MPC_NE, G_MATRIX, e, g);
     for (i = 0; i < MPC_NATT; i++)
         c[i] = reference ? g[MPC_NV + i] + reference[ATTITUDE_INDEX[i % MPC_NBOUNDED]] / MPC_ATTITUDE_BOUND
@@ -228,7 +197,7 @@ int mavctl_step(const mavctl_real state[MAVCTL_NX], const mavctl_real reference[
         v_prev[j] = v;
         inputs[j] = v * INPUT_SCALE[j];
     }
-#if MPC_INTEGRAL
+#if LAW_INTEGRAL
     for (i = 0; i < 3; i++) xi[i] = xi[i] + MPC_DT * e[INTEGRATED_INDEX[i]];
 #endif
     last_fallback = fallback;
