@@ -49,13 +49,21 @@ SPEC_HASH_PLACEHOLDER = '#ifndef MAVCTL_SPEC_HASH\n#define MAVCTL_SPEC_HASH ""\n
 
 
 def c_array(name: str, ctype: str, values: Any) -> str:
-    """``static const ctype name[n] = {…};`` (doubles written to round-trip)."""
+    """``static const ctype name[n] = {…};`` (doubles written to round-trip, ±inf as ±INFINITY)."""
     flat = np.asarray(values).ravel()
     if ctype == "int":
         body = ", ".join(str(int(v)) for v in flat)
     else:
-        body = ", ".join(repr(float(v)) for v in flat)
+        body = ", ".join(_literal(float(v)) for v in flat)
     return f"static const {ctype} {name}[{max(len(flat), 1)}] = {{{body or '0'}}};\n"
+
+
+def _literal(value: float) -> str:
+    if math.isinf(value):
+        return "INFINITY" if value > 0 else "-INFINITY"
+    if math.isnan(value):
+        raise ArgumentError("an exported array holds NaN")
+    return repr(value)
 
 
 def real(value: float) -> str:
