@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-fPIC")
-VENDOR = ("-std=c99", "-O2", "-fPIC", "-w")
+VENDOR = ("-std=c99", "-fPIC", "-w")
 VENDOR_DIRS = ("osqp/", "casadi/")
 
 
@@ -28,13 +28,16 @@ def write_sources(sources, directory: Path) -> Path:
     return directory
 
 
-def build(sources, directory: Path, name: str = "libmavctl.so") -> Path:
-    """Write ``sources`` into ``directory``, compile every .c, link ``name``; returns its path."""
+def build(sources, directory: Path, name: str = "libmavctl.so", vendor_optimization: str = "-O2") -> Path:
+    """Write ``sources`` into ``directory``, compile every .c, link ``name``; returns its path.
+
+    ``vendor_optimization``: for the vendor code (the tests compile CasADi's 1.7 MB with -O0: 10 s
+    instead of a minute; on x86-64 (SSE2, no FMA contraction without -march) the arithmetic is the same)."""
     directory = write_sources(sources, directory)
     includes = [f"-I{directory / d}" for d in sources.include_dirs]
     objects = []
     for i, rel in enumerate(sources.sources):
-        flags = VENDOR if rel.startswith(VENDOR_DIRS) else STRICT
+        flags = (*VENDOR, vendor_optimization) if rel.startswith(VENDOR_DIRS) else STRICT
         obj = directory / f"obj_{i}.o"
         _run(["gcc", *flags, *sources.cflags, *includes, "-c", str(directory / rel), "-o", str(obj)])
         objects.append(str(obj))
@@ -102,3 +105,31 @@ class CControlLaw:
     def reset(self):
         self.law.reset()
         self.fallback_counts = {}
+
+
+class Shadow:
+    """The Python law in ``simulate``, the C law stepped beside it on the same measured states and
+    references: ``worst`` (max |Δu| / ``scale``), ``fell_back`` (Python, per sample: ``fell_back(controller)``
+    after its step) and ``codes`` (C's return codes) since :meth:`reset`."""
+
+    def __init__(self, controller, law: CLaw, scale, fell_back):
+        self.controller, self.law, self.scale, self._fell_back = controller, law, np.asarray(scale), fell_back
+        self.inputs, self.dt, self.plant, self.name = controller.inputs, controller.dt, controller.plant, controller.name
+        self.reset()
+
+    @property
+    def fallback_counts(self):
+        return self.controller.fallback_counts
+
+    def reset(self):
+        self.controller.reset()
+        self.law.reset()
+        self.worst, self.fell_back, self.codes = 0.0, [], []
+
+    def step(self, x, reference=None):
+        u = self.controller.step(x, reference)
+        self.fell_back.append(int(self._fell_back(self.controller)))
+        code, uc = self.law.step(x, reference)
+        self.codes.append(code)
+        self.worst = max(self.worst, float(np.max(np.abs(uc - u) / self.scale)))
+        return u

@@ -32,7 +32,7 @@ from mavctl.metrics import compute_metrics, verdict
 from mavctl.scenarios import load_scenarios
 from mavctl.signals import STATES
 
-from c_support import CControlLaw, CLaw, build
+from c_support import CControlLaw, CLaw, Shadow, build
 from conftest import ROOT
 
 DEG = math.pi / 180
@@ -80,8 +80,10 @@ def compare(controller, law, states, references):
 
 
 def compare_run(controller, law, scenario, fidelity):
-    run = simulate(controller, scenario, fidelity)
-    return compare(controller, law, run.x[:-1], run.reference[:-1])
+    """The Python law in closed loop, the C law beside it: (max |Δv|, Python's fallbacks, C's codes)."""
+    shadow = Shadow(controller, law, controller.qp.input_scale, lambda c: c.last.fallback == "saturated LQR")
+    simulate(shadow, scenario, fidelity)
+    return shadow.worst, shadow.fell_back, shadow.codes
 
 
 def bound(controller):
@@ -95,7 +97,7 @@ def test_c_inputs_equal_python_in_the_default_scenarios(exported, species):
     for scenario in SCENARIOS:
         worst, fallbacks, codes = compare_run(controller, law, scenario, "linear")
         assert worst <= bound(controller), (scenario.name, worst)
-        assert codes == [int(f == "saturated LQR") for f in fallbacks], scenario.name
+        assert codes == fallbacks, scenario.name
 
 
 @pytest.mark.parametrize("name", AVERAGED)
@@ -103,7 +105,7 @@ def test_c_inputs_equal_python_at_the_averaged_fidelity(exported, name):
     controller, law = exported("fruit_fly")
     scenario = next(s for s in SCENARIOS if s.name == name)
     worst, fallbacks, codes = compare_run(controller, law, scenario, "averaged")
-    assert worst <= bound(controller) and codes == [0] * len(codes) and not any(fallbacks)
+    assert worst <= bound(controller) and codes == [0] * len(codes) == fallbacks
 
 
 def test_the_bound_fails_for_a_law_that_is_not_pythons(exported):
