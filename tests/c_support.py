@@ -109,12 +109,15 @@ class CControlLaw:
 
 class Shadow:
     """The Python law in ``simulate``, the C law stepped beside it on the same measured states and
-    references: ``worst`` (max |Δu| / ``scale``), ``fell_back`` (Python, per sample: ``fell_back(controller)``
-    after its step) and ``codes`` (C's return codes) since :meth:`reset`."""
+    references.  Since :meth:`reset`: ``worst`` (max |Δu| / half range), ``fell_back`` (per sample,
+    whether the Python law fell back to its saturated LQR law: ``fallbacks(controller)``, a running
+    count, moved) and ``codes`` (C's return codes)."""
 
-    def __init__(self, controller, law: CLaw, scale, fell_back):
-        self.controller, self.law, self.scale, self._fell_back = controller, law, np.asarray(scale), fell_back
+    def __init__(self, controller, law: CLaw, fallbacks):
+        self.controller, self.law, self._fallbacks = controller, law, fallbacks
         self.inputs, self.dt, self.plant, self.name = controller.inputs, controller.dt, controller.plant, controller.name
+        lim = controller.plant.limits
+        self.scale = 0.5 * (lim.upper - lim.lower)
         self.reset()
 
     @property
@@ -127,9 +130,28 @@ class Shadow:
         self.worst, self.fell_back, self.codes = 0.0, [], []
 
     def step(self, x, reference=None):
+        before = self._fallbacks(self.controller)
         u = self.controller.step(x, reference)
-        self.fell_back.append(int(self._fell_back(self.controller)))
+        self.fell_back.append(int(self._fallbacks(self.controller) != before))
         code, uc = self.law.step(x, reference)
         self.codes.append(code)
         self.worst = max(self.worst, float(np.max(np.abs(uc - u) / self.scale)))
         return u
+
+    def over(self, states, references=None):
+        """Both laws from reset over ``states`` (up to the first non-finite one); returns self."""
+        self.reset()
+        for k, x in enumerate(states):
+            if not np.all(np.isfinite(x)):
+                break
+            self.step(x, None if references is None else references[k])
+        return self
+
+
+def run_beside(controller, law: CLaw, fallbacks, scenario, fidelity: str) -> Shadow:
+    """The Python law in closed loop (``simulate``) with the C law stepped beside it."""
+    from mavctl.closed_loop import simulate
+
+    shadow = Shadow(controller, law, fallbacks)
+    simulate(shadow, scenario, fidelity)
+    return shadow

@@ -32,7 +32,7 @@ from mavctl.metrics import compute_metrics, verdict
 from mavctl.scenarios import load_scenarios
 from mavctl.signals import STATES
 
-from c_support import CControlLaw, CLaw, Shadow, build
+from c_support import CControlLaw, CLaw, Shadow, build, run_beside
 from conftest import ROOT
 
 DEG = math.pi / 180
@@ -63,27 +63,9 @@ def exported(tmp_path_factory, plants):
     return get
 
 
-def compare(controller, law, states, references):
-    """Python and C from reset over the given states: (max |Δv| / half range, Python's fallbacks, C's codes)."""
-    controller.reset()
-    law.reset()
-    worst, fallbacks, codes = 0.0, [], []
-    for x, ref in zip(states, references):
-        if not np.all(np.isfinite(x)):
-            break
-        u = controller.step(x, ref)
-        code, uc = law.step(x, ref)
-        worst = max(worst, float(np.max(np.abs(uc - u) / controller.qp.input_scale)))
-        fallbacks.append(controller.last.fallback)
-        codes.append(code)
-    return worst, fallbacks, codes
-
-
-def compare_run(controller, law, scenario, fidelity):
-    """The Python law in closed loop, the C law beside it: (max |Δv|, Python's fallbacks, C's codes)."""
-    shadow = Shadow(controller, law, controller.qp.input_scale, lambda c: c.last.fallback == "saturated LQR")
-    simulate(shadow, scenario, fidelity)
-    return shadow.worst, shadow.fell_back, shadow.codes
+def saturated(controller):
+    """Samples in which the Python MPC took the saturated LQR law (C's return code 1)."""
+    return sum(n for kind, n in controller.fallback_counts.items() if kind.startswith("saturated LQR"))
 
 
 def bound(controller):
@@ -95,17 +77,17 @@ def bound(controller):
 def test_c_inputs_equal_python_in_the_default_scenarios(exported, species):
     controller, law = exported(species)
     for scenario in SCENARIOS:
-        worst, fallbacks, codes = compare_run(controller, law, scenario, "linear")
-        assert worst <= bound(controller), (scenario.name, worst)
-        assert codes == fallbacks, scenario.name
+        shadow = run_beside(controller, law, saturated, scenario, "linear")
+        assert shadow.worst <= bound(controller), (scenario.name, shadow.worst)
+        assert shadow.codes == shadow.fell_back, scenario.name
 
 
 @pytest.mark.parametrize("name", AVERAGED)
 def test_c_inputs_equal_python_at_the_averaged_fidelity(exported, name):
     controller, law = exported("fruit_fly")
     scenario = next(s for s in SCENARIOS if s.name == name)
-    worst, fallbacks, codes = compare_run(controller, law, scenario, "averaged")
-    assert worst <= bound(controller) and codes == [0] * len(codes) == fallbacks
+    shadow = run_beside(controller, law, saturated, scenario, "averaged")
+    assert shadow.worst <= bound(controller) and shadow.codes == [0] * len(shadow.codes) == shadow.fell_back
 
 
 def test_the_bound_fails_for_a_law_that_is_not_pythons(exported):
@@ -114,8 +96,8 @@ def test_the_bound_fails_for_a_law_that_is_not_pythons(exported):
     mpc = exported("fruit_fly")[0]
     fallback_law = exported("fruit_fly", max_iterations=1, tolerance=1e-10)[1]
     scenario = next(s for s in SCENARIOS if s.name == "mode2_pitch_oscillation")
-    worst, fallbacks, codes = compare_run(mpc, fallback_law, scenario, "linear")
-    assert worst > bound(mpc) and 1 in codes and not any(fallbacks)
+    shadow = run_beside(mpc, fallback_law, saturated, scenario, "linear")
+    assert shadow.worst > bound(mpc) and 1 in shadow.codes and not any(shadow.fell_back)
 
 
 def test_unconverged_qp_falls_back_to_the_saturated_lqr_as_python(exported):
@@ -147,9 +129,9 @@ def test_infeasible_hard_bounds_use_the_relaxed_qp_as_python(exported, plants):
     controller.reset()
     for _ in range(60):
         states.append(np.asarray(sysd.A) @ states[-1] + np.asarray(sysd.B) @ controller.step(states[-1]))
-    worst, fallbacks, codes = compare(controller, law, states, [None] * len(states))
-    assert "relaxed" in fallbacks and worst <= bound(controller)
-    assert codes == [int(f == "saturated LQR") for f in fallbacks]
+    shadow = Shadow(controller, law, saturated).over(states)
+    assert any(kind.startswith("relaxed") for kind in controller.fallback_counts) and shadow.worst <= bound(controller)
+    assert shadow.codes == shadow.fell_back
     assert law.last()[2] in (0, 2)
 
 

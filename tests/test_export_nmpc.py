@@ -28,7 +28,7 @@ from mavctl.metrics import compute_metrics, verdict
 from mavctl.scales import state_scales
 from mavctl.scenarios import load_scenarios
 
-from c_support import CControlLaw, CLaw, Shadow, build
+from c_support import CControlLaw, CLaw, Shadow, build, run_beside
 
 pytestmark = pytest.mark.slow   # every test needs a CasADi build (~10 s) and NMPC closed loops
 
@@ -61,40 +61,8 @@ def exported(tmp_path_factory, plants):
     return get
 
 
-def half_range(controller):
-    lim = controller.plant.limits
-    return 0.5 * (lim.upper - lim.lower)
-
-
-def compare(controller, law, states, references):
-    """Python and C from reset over the states: (max |Δu| / half range, Python's fallbacks, C's codes)."""
-    controller.reset()
-    law.reset()
-    worst, fallbacks, codes = 0.0, [], []
-    for x, ref in zip(states, references):
-        if not np.all(np.isfinite(x)):
-            break
-        before = controller.fallbacks
-        u = controller.step(x, ref)
-        code, uc = law.step(x, ref)
-        worst = max(worst, float(np.max(np.abs(uc - u) / half_range(controller))))
-        fallbacks.append(controller.fallbacks - before)
-        codes.append(code)
-    return worst, fallbacks, codes
-
-
-def shadow_run(controller, law, scenario, fidelity):
-    """The Python law in closed loop with the C law beside it: the :class:`Shadow` after the run."""
-    last = {"count": 0}
-
-    def fell_back(c):   # Python fell back in this sample: its counter moved
-        moved = c.fallbacks != last["count"]
-        last["count"] = c.fallbacks
-        return moved
-
-    shadow = Shadow(controller, law, half_range(controller), fell_back)
-    simulate(shadow, scenario, fidelity)
-    return shadow
+def fallbacks(controller):
+    return controller.fallbacks
 
 
 def check_scenarios(exported, species, fidelity, names=None, hpipm_names=("mode2_pitch_oscillation", "step_z")):
@@ -105,7 +73,7 @@ def check_scenarios(exported, species, fidelity, names=None, hpipm_names=("mode2
             continue
         laws = [(qrqp, QRQP_BOUND)] + ([(hpipm, HPIPM_BOUND)] if scenario.name in hpipm_names or names else [])
         for controller, limit in laws:
-            shadow = shadow_run(controller, law, scenario, fidelity)
+            shadow = run_beside(controller, law, fallbacks, scenario, fidelity)
             assert shadow.worst <= limit, (scenario.name, controller.design.options.qpsol, shadow.worst)
             assert shadow.codes == shadow.fell_back, scenario.name
 
@@ -127,8 +95,7 @@ def test_the_bound_fails_for_a_law_that_is_not_pythons(exported, plants):
     law = exported("fruit_fly")[2]
     other = design(plants("fruit_fly"), nmpc_spec(qpsol="qrqp", horizon=6))
     run = simulate(other, next(s for s in SCENARIOS if s.name == "mode2_pitch_oscillation"), "linear")
-    worst = compare(other, law, run.x[:-1], run.reference[:-1])[0]
-    assert worst > QRQP_BOUND
+    assert Shadow(other, law, fallbacks).over(run.x[:-1], run.reference[:-1]).worst > QRQP_BOUND
 
 
 def test_failed_solves_fall_back_to_the_lqr_law_as_python(exported):
