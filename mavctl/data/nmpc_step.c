@@ -30,7 +30,7 @@ static casadi_real *results[NMPC_SZ_RES];
 static mavctl_real xi[3], u_prev[MAVCTL_NU], e[NMPC_NE], p[NMPC_NP];
 static mavctl_real w0[NMPC_NW], lam_x0[NMPC_NW], lam_g0[NMPC_NG];
 static mavctl_real w_out[NMPC_NW], lam_x_out[NMPC_NW], lam_g_out[NMPC_NG], g_out[NMPC_NG], f_out[1], lam_p_out[NMPC_NP];
-static int have_warm, solver_mem, last_code;
+static int have_warm, solver_mem = -1, last_code;
 
 static void parameters(const mavctl_real state[MAVCTL_NX], const mavctl_real *reference)
 {
@@ -86,7 +86,7 @@ void mavctl_reset(void)
 
 int mavctl_init(void)
 {
-    solver_mem = mavctl_nmpc_solver_checkout();
+    if (solver_mem < 0) solver_mem = mavctl_nmpc_solver_checkout();   /* once: CasADi's memory slots are few */
     mavctl_reset();
     return solver_mem < 0;
 }
