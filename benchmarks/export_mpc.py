@@ -14,6 +14,25 @@ NMPC: the Python law of the bundled spec (sqpmethod + HPIPM, real-time iteration
 design with qrqp, the QP solver the C exports (``mavctl.export_nmpc``).
 
 Run ``python benchmarks/export_mpc.py`` (``--help``).
+
+Recorded run
+------------
+Default options, the development machine (2 vCPUs shared, load average ≈ 8)::
+
+    law                                             median       p99
+    MPC (OSQP), Python step                           72.5     339.6
+    MPC (OSQP), C step (ctypes)                       27.7     319.2
+    NMPC (Python: HPIPM; C: qrqp), Python step       682.3     980.8
+    NMPC (Python: HPIPM; C: qrqp), C step (ctypes)   849.1    2008.1
+    NMPC (Python: qrqp; C: qrqp), Python step       1247.0    5350.9
+    NMPC (Python: qrqp; C: qrqp), C step (ctypes)    835.3    1146.6
+    ctypes call overhead (mavctl_spec_hash)            0.2       0.3
+
+MPC: the C step is 2.6× faster at the median (the Python wrapper's cost is gone; the p99 is
+the ADMM iterations of the saturated transient, the same in both).  NMPC: the C qrqp step is
+1.5× faster than Python with qrqp and 1.2× slower than Python with HPIPM (a Riccati interior
+point on the stage structure against qrqp's active set on the whole KKT system): the price of
+a self-contained exported QP solver; about 18% of a fruit-fly wingbeat (4.6 ms).
 """
 
 from __future__ import annotations
