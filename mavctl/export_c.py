@@ -1,24 +1,30 @@
 """The C text of an exported controller that does not depend on its law: the sources a law
 generator returns (:class:`CSources`), C constants, the API header ``mavctl_controller.h``
-(documented in :mod:`mavctl.export`), the hash file, the Makefile and the ``main.c`` example."""
+(documented in :mod:`mavctl.export`), the hash file, the Makefile and the ``main.c`` example;
+and what the MPC and NMPC generators share: their API header, C array literals, the precision,
+and the data ``mavctl/data/export_error.h`` needs."""
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import __version__
-from .controllers.base import Controller
-from .errors import ExportError
-from .signals import INPUT_UNITS
+from .controllers.base import STATE_LIMIT, Controller
+from .errors import ArgumentError, ExportError
+from .scales import state_scales
+from .signals import INPUT_UNITS, PRECISIONS, STATES
 
 __all__ = ["CSources", "HASH_FILE", "HASH_HEADER", "HEADER_FILE", "JSON_FILE", "STRICT_CFLAGS", "VENDOR_CFLAGS",
            "c_array", "c_literal", "defines_spec_hash", "hash_header", "hash_source", "header_text", "is_own_source",
-           "main_text", "makefile_text"]
+           "main_text", "makefile_text",
+           "SPEC_HASH_PLACEHOLDER", "check_export", "controller_header", "law_defines", "real", "static_array", "template"]
 
 #: the file names of a package
 JSON_FILE, HEADER_FILE, HASH_FILE = "controller.json", "mavctl_controller.h", "mavctl_hash.c"
@@ -202,3 +208,75 @@ int main(void)
     return status < 0;
 }}
 """
+
+
+# -- what the MPC and NMPC generators share (mavctl.export_mpc, mavctl.export_nmpc) ---------
+
+
+def check_export(controller: Any, kind: str, precision: str) -> None:
+    """ArgumentError unless ``controller`` is of ``kind`` and ``precision`` one of :data:`PRECISIONS`."""
+    got = getattr(controller, "kind", None)
+    if got != kind:
+        raise ArgumentError(f"this exporter takes a controller of kind {kind!r}; got kind {got!r}")
+    if precision not in PRECISIONS:
+        raise ArgumentError(f"precision must be one of {', '.join(PRECISIONS)}; got {precision!r}")
+
+
+def controller_header(n_inputs: int, precision: str) -> str:
+    """``mavctl_controller.h``, the C API of every exported law (issue 15)."""
+    real = "double" if precision == "double" else "float"
+    return f"""/* mavctl exported controller: the C API */
+#ifndef MAVCTL_CONTROLLER_H
+#define MAVCTL_CONTROLLER_H
+#define MAVCTL_NX 12          /* states, mavctl.signals.STATES order, SI perturbations */
+#define MAVCTL_NU {n_inputs}           /* inputs, the plant's input order, SI perturbations */
+typedef {real} mavctl_real;
+int mavctl_init(void);
+void mavctl_reset(void);
+int mavctl_step(const mavctl_real state[MAVCTL_NX], const mavctl_real reference[MAVCTL_NX],
+                mavctl_real inputs[MAVCTL_NU]);
+const char *mavctl_spec_hash(void);
+#endif
+"""
+
+
+#: ``mavctl_spec_hash.h``: empty here; :mod:`mavctl.export` writes the hash into it
+SPEC_HASH_PLACEHOLDER = '#ifndef MAVCTL_SPEC_HASH\n#define MAVCTL_SPEC_HASH ""\n#endif\n'
+
+
+def static_array(name: str, ctype: str, values: Any) -> str:
+    """``static const ctype name[n] = {…};`` (doubles written to round-trip, ±inf as ±INFINITY)."""
+    flat = np.asarray(values).ravel()
+    if ctype == "int":
+        body = ", ".join(str(int(v)) for v in flat)
+    else:
+        body = ", ".join(_literal(float(v)) for v in flat)
+    return f"static const {ctype} {name}[{max(len(flat), 1)}] = {{{body or '0'}}};\n"
+
+
+def _literal(value: float) -> str:
+    if math.isinf(value):
+        return "INFINITY" if value > 0 else "-INFINITY"
+    if math.isnan(value):
+        raise ArgumentError("an exported array holds NaN")
+    return repr(value)
+
+
+def real(value: float) -> str:
+    return f"((mavctl_real){float(value)!r})"
+
+
+def law_defines(controller: Any, precision: str) -> str:
+    """The defines and ``STATE_BOUND`` of ``export_error.h`` for ``controller``."""
+    f = "f" if precision == "single" else ""
+    defines = {"LAW_IX": STATES.index("x"), "LAW_IY": STATES.index("y"), "LAW_IPSI": STATES.index("psi_b"),
+               "LAW_INTEGRAL": int(controller.integral), "LAW_PI": real(math.pi), "LAW_TWO_PI": real(2 * math.pi),
+               "LAW_FMOD": f"fmod{f}", "LAW_SIN": f"sin{f}", "LAW_COS": f"cos{f}", "LAW_FABS": f"fabs{f}"}
+    scales = state_scales(controller.plant.vehicle, controller.plant.flap_frequency)
+    return "".join(f"#define {k} {v}\n" for k, v in defines.items()) + static_array("STATE_BOUND", "mavctl_real",
+                                                                                STATE_LIMIT * scales)
+
+
+def template(name: str) -> str:
+    """A C file shipped in ``mavctl/data``."""
+    return resources.files("mavctl.data").joinpath(name).read_text()

@@ -38,7 +38,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ._export_c import SPEC_HASH_PLACEHOLDER, c_array, check_export, controller_header, law_defines, real, template
+from .export_c import SPEC_HASH_PLACEHOLDER, check_export, controller_header, law_defines, real, template
+from .export_c import static_array
 from .controllers.base import _INTEGRATED_INDEX, Controller
 from .controllers.nmpc import OCP, build_ocp
 from .errors import ArgumentError
@@ -97,12 +98,12 @@ def _data_header(controller: Controller, ocp: OCP, precision: str, sizes: tuple[
             "#ifndef MAVCTL_NMPC_DATA_H\n#define MAVCTL_NMPC_DATA_H\n"]
     text += [f"#define {k} {v}\n" for k, v in defines.items()] + [law_defines(controller, precision)]
     vectors = {"LBX": ocp.lbx, "UBX": ocp.ubx, "LBG": ocp.lbg, "UBG": ocp.ubg}
-    text += [c_array(k, "mavctl_real", np.array(v).ravel()) for k, v in vectors.items()]
-    text += [c_array("X_SCALE", "mavctl_real", ocp.x_scale), c_array("U_SCALE", "mavctl_real", ocp.u_scale),
-             c_array("K_GAIN", "mavctl_real", controller.K), c_array("LOWER", "mavctl_real", lim.lower),
-             c_array("UPPER", "mavctl_real", lim.upper), c_array("BOUND_SLACK", "mavctl_real", 1e-6 * (lim.upper - lim.lower)),
-             c_array("RATE_STEP", "mavctl_real", lim.per_beat(controller.sample_time)),
-             c_array("INTEGRATED_INDEX", "int", _INTEGRATED_INDEX)]
+    text += [static_array(k, "mavctl_real", np.array(v).ravel()) for k, v in vectors.items()]
+    text += [static_array("X_SCALE", "mavctl_real", ocp.x_scale), static_array("U_SCALE", "mavctl_real", ocp.u_scale),
+             static_array("K_GAIN", "mavctl_real", controller.K), static_array("LOWER", "mavctl_real", lim.lower),
+             static_array("UPPER", "mavctl_real", lim.upper), static_array("BOUND_SLACK", "mavctl_real", 1e-6 * (lim.upper - lim.lower)),
+             static_array("RATE_STEP", "mavctl_real", lim.per_beat(controller.sample_time)),
+             static_array("INTEGRATED_INDEX", "int", _INTEGRATED_INDEX)]
     return "".join(text) + "#endif\n"
 
 
@@ -130,8 +131,13 @@ def nmpc_json(controller: Controller) -> dict[str, Any]:
     def finite(v):
         return [float(x) if math.isfinite(x) else None for x in np.array(v).ravel()]
 
+    # what mavctl.sil counts as equal to Python [× half range]: round-off against the same qrqp
+    # (1e-9), else 100 × HPIPM's 1e-8 residual (tests/test_export_nmpc.py)
+    bound = 1e-9 if o.qpsol == EXPORTED_QPSOL else 1e-6
+    half = 0.5 * (controller.plant.limits.upper - controller.plant.limits.lower)
     return {
         "formulation": "multiple shooting, scaled variables", "horizon": d.horizon,
+        "input_tolerance": (bound * half).tolist(),
         "prediction_model": d.prediction.description, "n_variables": ocp.n_w, "n_constraints": ocp.n_g,
         "parameters": "p = (x, integrators, previous input) / x_scale ++ reference (nearest heading) / x_scale[:12]",
         "lbx": finite(ocp.lbx), "ubx": finite(ocp.ubx), "lbg": finite(ocp.lbg), "ubg": finite(ocp.ubg),
