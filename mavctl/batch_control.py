@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .batch import Designs
 from .controllers.base import INTEGRATED
@@ -80,12 +79,29 @@ def controllability(A: np.ndarray, B: np.ndarray, scales: np.ndarray, input_rang
                                 uncontrollable=bad.sum(axis=1))
 
 
+def expm(M: np.ndarray, terms: int = 18) -> np.ndarray:
+    """(B, n, n) matrix exponentials: Taylor series after scaling each to ‖M/2^s‖₁ ≤ 1/2, then s
+    squarings (per design, so a design's result does not depend on the others in the batch)."""
+    norm = np.abs(M).sum(axis=1).max(axis=1)
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.5))).astype(int)
+    X = M / (2.0 ** s)[:, None, None]
+    E = np.broadcast_to(np.eye(M.shape[1]), M.shape).copy()
+    term = E.copy()
+    for k in range(1, terms + 1):
+        term = term @ X / k
+        E = E + term
+    for i in range(int(s.max(initial=0))):
+        more = s > i
+        E[more] = E[more] @ E[more]
+    return E
+
+
 def zero_order_hold(A: np.ndarray, G: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Gd) of ẋ = A x + G g with g held over dt (B,): one batched expm."""
+    """(Ad, Gd) of ẋ = A x + G g with g held over dt (B,): one batched :func:`expm`."""
     n, k = A.shape[1], G.shape[2]
     M = np.zeros((len(A), n + k, n + k))
     M[:, :n, :n], M[:, :n, n:] = A, G
-    E = scipy.linalg.expm(M * dt[:, None, None])
+    E = expm(M * dt[:, None, None])
     return E[:, :n, :n], E[:, :n, n:]
 
 
@@ -172,16 +188,21 @@ def lqr(d: Designs, A: np.ndarray, B: np.ndarray, spec: ControllerSpec, flap_fre
     dt = spec.sample_wingbeats / flap_frequency
     E = np.zeros((len(A), 12, 3))
     E[:, 0:6] = -A[:, 0:6, 0:3]  # wind: aerodynamics sees ν − wind (LinearStepper)
-    Ad, Gd = zero_order_hold(A, np.concatenate([B, E], axis=2), dt)
+    scales = state_scales(d, flap_frequency)
+    lo, hi = input_ranges(d, d.base.inputs, flap_frequency)
+    q, r = bryson(d, spec, scales, lo, hi, flap_frequency)
+    sx, su = 1.0 / np.sqrt(q), 1.0 / np.sqrt(r)
+    # the hold in Bryson-scaled coordinates, where A·dt is of order one (SI entries span 1e20)
+    sg = np.concatenate([su, scales[:, :3]], axis=1)
+    s12 = sx[:, :12]
+    Ad, Gd = zero_order_hold(A * s12[:, None, :] / s12[:, :, None],
+                             np.concatenate([B, E], axis=2) * sg[:, None, :] / s12[:, :, None], dt)
+    Ad, Gd = Ad * s12[:, :, None] / s12[:, None, :], Gd * s12[:, :, None] / sg[:, None, :]
     m = B.shape[2]
     Bd, Ed = Gd[:, :, :m], Gd[:, :, m:]
     if spec.integral_action:
         Ad, BE = augment(Ad, np.concatenate([Bd, Ed], axis=2), dt)
         Bd, Ed = BE[:, :, :m], BE[:, :, m:]
-    scales = state_scales(d, flap_frequency)
-    lo, hi = input_ranges(d, d.base.inputs, flap_frequency)
-    q, r = bryson(d, spec, scales, lo, hi, flap_frequency)
-    sx, su = 1.0 / np.sqrt(q), 1.0 / np.sqrt(r)
     As = Ad * sx[:, None, :] / sx[:, :, None]
     Bs = Bd * su[:, None, :] / sx[:, :, None]
     Ss = dare(As, Bs, np.ones_like(q), np.ones_like(r))
