@@ -220,16 +220,26 @@ def lqr(d: Designs, A: np.ndarray, B: np.ndarray, spec: ControllerSpec, flap_fre
 
 
 def gust_input_use(d: Designs, control: BatchLQR, gusts: list[GustScenario], input_limit: np.ndarray) -> np.ndarray:
-    """(B,) the largest |commanded input| ÷ max(|min|, |max|) over ``gusts`` on the linear closed loop."""
-    worst = np.zeros(len(d))
+    """(B,) the largest |commanded input| ÷ max(|min|, |max|) over ``gusts`` on the linear closed loop.
+
+    All gusts run at once: the state is (B, n, gusts), u_k = −K x_k, x_{k+1} = Ad x_k + Bd u_k + Ed w_k.
+    """
+    if not gusts:
+        return np.full(len(d), math.nan)
     U = d.mean_flapping_speed
-    for g in gusts:
-        unit_wind = g.wind(d.base) / (g.speed.si(d.base) or 1.0)  # (beats, 3), peak 1
-        speed = g.speed.value * U if g.speed.unit == "U" else np.full(len(d), g.speed.value)
-        x = np.zeros(control.Ad.shape[:2])
-        for k in range(g.beats):
-            u = -np.einsum("bmn,bn->bm", control.K, x)
-            worst = np.maximum(worst, np.abs(u / input_limit).max(axis=1))
-            x = (np.einsum("bij,bj->bi", control.Ad, x) + np.einsum("bij,bj->bi", control.Bd, u)
-                 + np.einsum("bij,j->bi", control.Ed, unit_wind[k]) * speed[:, None])
+    beats = max(g.beats for g in gusts)
+    wind = np.zeros((beats, 3, len(gusts)))  # per unit of each gust's speed
+    speed = np.zeros((len(d), len(gusts)))
+    for j, g in enumerate(gusts):
+        wind[:g.beats, :, j] = g.wind(d.base) / (g.speed.si(d.base) or 1.0)
+        speed[:, j] = g.speed.value * U if g.speed.unit == "U" else g.speed.value
+    running = np.array([[k < g.beats for g in gusts] for k in range(beats)])
+    closed = control.Ad - control.Bd @ control.K
+    x = np.zeros(control.Ad.shape[:2] + (len(gusts),))
+    worst = np.zeros(len(d))
+    limit = input_limit[:, :, None]
+    for k in range(beats):
+        u = -(control.K @ x)
+        worst = np.maximum(worst, np.abs(np.where(running[k], u / limit, 0.0)).max(axis=(1, 2)))
+        x = closed @ x + (control.Ed @ wind[k]) * speed[:, None, :]
     return np.where(control.ok, worst, math.nan)

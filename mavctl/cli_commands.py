@@ -206,3 +206,29 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     else:
         print(format_envelope(env))
     return 0
+
+
+# -- sweep ------------------------------------------------------------------------------
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ._output import check_output_path
+    from .sweep import format_sweep, run_sweep
+    from .sweep_report import write_outputs
+    from .sweep_spec import load_sweep
+
+    spec = load_sweep(args.spec)
+    folder = Path(args.output) if args.output is not None else Path("reports")
+    if folder.exists() and not folder.is_dir():
+        raise ArgumentError(f"-o/--output: {folder} exists and is not a directory")
+    check_output_path(folder / f"{spec.name}.pdf", ".pdf", create_parent=True)
+    check_scheduler(args.scheduler)
+    start = time.perf_counter()
+    result = run_sweep(spec, method=args.method, workers=args.workers, scheduler=args.scheduler)
+    files = write_outputs(result, folder)
+    seconds = time.perf_counter() - start
+    if args.json:
+        print_json({**result.to_dict(), "files": [str(f) for f in files], "seconds": seconds})
+    else:
+        print(format_sweep(result))
+        print("\n".join(str(f) for f in files) + f"  ({seconds:.1f} s)")
+    return 0

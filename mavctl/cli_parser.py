@@ -187,6 +187,29 @@ def _add_envelope(sub) -> None:
     p.set_defaults(func=commands.cmd_envelope)
 
 
+# -- sweep (design-space sweeps; mavctl.sweep) ------------------------------------------------
+
+def _add_sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="design-space sweep: stability and control effort over many designs",
+                       description="Evaluate every design of a sweep file (a base vehicle, parameters with ranges, "
+                                   "grid / Latin-hypercube / Sobol sampling, coupled rules): hover trim, lift/weight, "
+                                   "each mode's eigenvalue, growth rates, controllability, the default LQR's cost "
+                                   "and gust input use. Writes DIR/<name>.csv (and .parquet with pyarrow) and "
+                                   "DIR/<name>.pdf (maps, stability boundaries, species, Pareto front).")
+    p.add_argument("spec", metavar="SPEC", help="sweep TOML file (e.g. sweeps/fruit_fly_hinge_amplitude.toml)")
+    p.add_argument("-o", "--output", default=None, metavar="DIR",
+                   help="output directory, existing or creatable in an existing writable directory (default reports/)")
+    p.add_argument("--method", choices=METHODS, default="analytical",
+                   help="analytical = the batched closed forms (default); blade-element = one strip-model plant "
+                        "per design")
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=1,
+                   help=f"worker processes, 1 … {MAX_WORKERS} (default 1: in this process)")
+    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
+                   help="run the jobs on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT (must be trusted)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=commands.cmd_sweep)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="mavctl", description=(
         "Hover controller design for flapping-wing micro air vehicles: flapping damping "
@@ -197,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the traceback of an unexpected error (exit status 3) and every warning")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for add in (_add_analyze, _add_trim, _add_plant, _add_design, _add_verify, _add_envelope, _add_report):
+    for add in (_add_analyze, _add_trim, _add_plant, _add_design, _add_verify, _add_envelope, _add_report,
+                _add_sweep):
         add(sub)
     return parser

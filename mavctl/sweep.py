@@ -244,3 +244,21 @@ def _envelopes(spec: SweepSpec, designs: batch.Designs, trimmed: np.ndarray, wor
     out = np.full(len(designs), np.nan)
     out[idx] = values
     return out
+
+
+# -- text ------------------------------------------------------------------------------------
+
+def format_sweep(result: SweepResult) -> str:
+    """A few lines: what was swept, how many designs trimmed and are passively stable, the
+    ranges of the main outputs, the first untrimmable designs."""
+    d = result.to_dict()
+    rows = [f"sweep {d['sweep']} of {d['vehicle']} ({d['method']}, trim variable {d['trim_variable']}): "
+            f"{d['designs']} designs over {', '.join(d['parameters'])}",
+            f"  trimmed {d['trimmed']}, passively stable {d['passively_stable']}"]
+    for name, s in d["summary"].items():
+        rows.append(f"  {name:<20} {s['min']:>10.4g} … {s['max']:<10.4g} [{UNITS.get(name, '-')}]")
+    for entry in d["untrimmed"][:5]:
+        rows.append(f"  design {entry['design']}: cannot trim: {entry['problem']}")
+    if len(d["untrimmed"]) > 5 or d["designs"] - d["trimmed"] > len(d["untrimmed"]):
+        rows.append(f"  … {d['designs'] - d['trimmed']} designs cannot trim in all (column trim_problem)")
+    return "\n".join(rows)
