@@ -138,14 +138,20 @@ def dare(A: np.ndarray, B: np.ndarray, q: np.ndarray, r: np.ndarray, tol: float 
     H = np.zeros_like(A)
     H[:, np.arange(A.shape[1]), np.arange(A.shape[1])] = q
     eye = np.eye(A.shape[1])
-    converged = np.zeros(len(A), bool)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        return _doubling(Ak, G, H, eye, tol, max_iterations)
+
+
+def _doubling(Ak, G, H, eye, tol, max_iterations) -> np.ndarray:
+    n = Ak.shape[1]
+    converged = np.zeros(len(Ak), bool)
     for _ in range(max_iterations):
         W = eye + G @ H
         try:
             sol = np.linalg.solve(W, np.concatenate([Ak, G], axis=2))
         except np.linalg.LinAlgError:
             break
-        WA, WG = sol[:, :, :A.shape[1]], sol[:, :, A.shape[1]:]
+        WA, WG = sol[:, :, :n], sol[:, :, n:]
         H_new = H + Ak.transpose(0, 2, 1) @ H @ WA
         G = G + Ak @ WG @ Ak.transpose(0, 2, 1)
         Ak = Ak @ WA
