@@ -147,10 +147,16 @@ def _doubling(Ak, G, H, eye, tol, max_iterations) -> np.ndarray:
     converged = np.zeros(len(Ak), bool)
     for _ in range(max_iterations):
         W = eye + G @ H
+        rhs = np.concatenate([Ak, G], axis=2)
         try:
-            sol = np.linalg.solve(W, np.concatenate([Ak, G], axis=2))
-        except np.linalg.LinAlgError:
-            break
+            sol = np.linalg.solve(W, rhs)
+        except np.linalg.LinAlgError:  # some design's W is singular: it has no solution
+            sol = np.full_like(rhs, np.nan)
+            for i in range(len(W)):
+                try:
+                    sol[i] = np.linalg.solve(W[i], rhs[i])
+                except np.linalg.LinAlgError:
+                    pass
         WA, WG = sol[:, :, :n], sol[:, :, n:]
         H_new = H + Ak.transpose(0, 2, 1) @ H @ WA
         G = G + Ak @ WG @ Ak.transpose(0, 2, 1)

@@ -94,6 +94,8 @@ def run_sweep(spec: SweepSpec, method: str = "analytical", workers: int = 1, sch
         raise ArgumentError(f"method {method!r} is not known (allowed: {', '.join(METHODS)})")
     if not isinstance(workers, int) or workers < 1:
         raise ArgumentError(f"sweep: workers must be a whole number >= 1, got {workers!r}")
+    if method == "blade-element" and spec.trim == "none":
+        raise ArgumentError("sweep: the blade-element method needs a trim (a [[rule]] trim variable other than none)")
     values, designs = sample(spec)
     if method == "analytical":
         jobs = [(spec, designs.with_values(**{k: v[i:i + CHUNK] for k, v in designs.values.items()}))
@@ -154,8 +156,6 @@ def _blade_element_job(job) -> dict[str, Any]:
     spec, vehicle = job
     d = batch.Designs.from_vehicles([vehicle])
     nan = np.full(1, np.nan)
-    if spec.trim == "none":
-        raise ArgumentError("sweep: the blade-element method needs a trim (a [[rule]] trim variable other than none)")
     try:
         plant = build_plant(replace(vehicle, trim_variable=spec.trim), method="blade-element")
     except MavctlError as exc:

@@ -315,10 +315,16 @@ def _check_corners(v: Validator, spec: SweepSpec) -> None:
     lows_highs = [(q.low, q.high) for q in spec.parameters]
     for corner in itertools.product(*lows_highs):
         d = apply_rules(spec, {q.field: np.array([c]) for q, c in zip(spec.parameters, corner)})
+        text = ", ".join(f"{q.field} = {c:g}" for q, c in zip(spec.parameters, corner))
+        for h in spec.holds:
+            check = _field_schema(PARAMETER_KEYS[h.adjust]).check
+            problem = check(float(d.values[h.adjust][0])) if check else None
+            if problem:
+                v.fail("rule", f"cannot be satisfied: at the corner ({text}) {h.adjust} would be "
+                               f"{d.values[h.adjust][0]:g} (SI), which {problem}")
         try:
             d.vehicle(0).with_kinematics()
         except MavctlError as exc:
-            text = ", ".join(f"{q.field} = {c:g}" for q, c in zip(spec.parameters, corner))
             v.fail("parameter", f"the design at the corner ({text}) is not a valid vehicle: {exc}")
 
 

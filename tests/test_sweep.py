@@ -41,6 +41,9 @@ TRIM_N = {"kind": "trim", "variable": "flap_frequency"}
     (_spec([PHI], [{"kind": "hold_product", "parameters": ["stroke_amplitude", "flap_frequency"],
                     "adjust": "stroke_amplitude"}, {"kind": "trim", "variable": "none"}]),
      "cannot be satisfied: 'stroke_amplitude' is swept"),
+    (_spec([{**PHI, "min": {"value": 10, "unit": "deg"}}], [{"kind": "hold_product", "parameters": [
+        "stroke_amplitude", "flap_frequency"], "adjust": "flap_frequency"}, {"kind": "trim", "variable": "none"}]),
+     "cannot be satisfied: at the corner (stroke_amplitude = 0.174533) flap_frequency would be 3052"),
     (_spec([{**L1, "min": {"value": -1.5, "unit": "body_length"}}]), "not a valid vehicle"),
     (_spec([L1, L1]), "varied twice"),
     (_spec([{k: v for k, v in L1.items() if k != "points"}]), "a grid needs points"),
