@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mavctl import sweep as sweep_mod
-from mavctl.errors import SpecFileError
+from mavctl.errors import ArgumentError, SpecFileError
 from mavctl.sweep import run_sweep
 from mavctl.sweep_report import pareto_front, write_outputs
 from mavctl.sweep_spec import load_sweep, parse_sweep, sample
@@ -163,3 +163,27 @@ def test_example_sweep_runs_from_the_readme(tmp_path):
     l1 = np.array([float(x["wing_base_height_per_body_length"]) for x in rows])
     re2 = np.array([float(x["mode2_re"]) if x["mode2_re"] else math.nan for x in rows])
     assert (re2[l1 > 0.01] > 0).all() and (re2[l1 < -0.01] < 0).all()
+
+
+def test_bad_runs_are_refused_before_any_compute():
+    s = parse_sweep(_spec([L1], [{"kind": "trim", "variable": "none"}]))
+    with pytest.raises(ArgumentError, match="blade-element method needs a trim"):
+        run_sweep(s, method="blade-element")
+    with pytest.raises(ArgumentError, match="method 'exact' is not known"):
+        run_sweep(s, method="exact")
+    with pytest.raises(ArgumentError, match="workers"):
+        run_sweep(s, workers=0)
+
+
+@pytest.mark.slow
+def test_envelope_column_is_the_envelope_of_each_design():
+    from mavctl.controllers import design_for
+    from mavctl.envelope import envelope
+
+    s = parse_sweep(_spec([{**L1, "points": 2}], [TRIM_N], outputs={"envelope": True}))
+    r = run_sweep(s)
+    _, d = sample(s)
+    for i in range(2):
+        v = d.vehicle(i).with_kinematics(trim_variable="flap_frequency")
+        env = envelope(design_for(v, "lqr"), ["gust"], ["linear"])
+        assert r.columns["envelope_gust_U"][i] == min(p.speed_U for p in env.points) > 0
