@@ -136,12 +136,14 @@ def _map(ax, fig, result, keep, values, title, cmap, boundaries=True) -> None:
                                   ("mode2_re", "w--", "mode 2 turns stable (Re λ₂ = 0)"),
                                   ("mode5_re", "c:", "mode 5 turns stable (Re λ₅ = 0)")):
             _boundary(ax, x, y, np.asarray(result.columns[col], float)[keep], style, label)
-    for label, sx, sy in species_points(result):
-        if x.min() <= sx <= x.max() and y.min() <= sy <= y.max():
-            ax.plot(sx, sy, "r*", ms=12, mec="k")
-            ax.annotate(label.split(" (")[0], (sx, sy), xytext=(4, 4), textcoords="offset points", fontsize=8)
+    shown = [p for p in species_points(result) if x.min() <= p[1] <= x.max() and y.min() <= p[2] <= y.max()]
+    for k, (label, sx, sy) in enumerate(shown):
+        ax.plot(sx, sy, "r*", ms=12, mec="k", label="bundled species (own values)" if k == 0 else None)
+        ax.annotate(label.split(" (")[0], (sx, sy), xytext=(5, 5 if k % 2 == 0 else -11), textcoords="offset points",
+                    fontsize=8)
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
-    ax.legend(loc="lower right", fontsize=7, framealpha=0.8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower right", fontsize=7, framealpha=0.8)
 
 
 def _boundary(ax, x, y, z, style, label) -> None:

@@ -187,3 +187,38 @@ def test_envelope_column_is_the_envelope_of_each_design():
         v = d.vehicle(i).with_kinematics(trim_variable="flap_frequency")
         env = envelope(design_for(v, "lqr"), ["gust"], ["linear"])
         assert r.columns["envelope_gust_U"][i] == min(p.speed_U for p in env.points) > 0
+
+
+def _legend_and_labels(result):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mavctl.sweep_report import _map, _plane
+
+    fig, ax = plt.subplots()
+    _map(ax, fig, result, _plane(result), result.columns["growth_rate_per_n"], "t", "viridis")
+    legend = [t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else []
+    labels = [t.get_text() for t in ax.texts]
+    plt.close(fig)
+    return legend, labels
+
+
+def test_maps_draw_the_mode_2_boundary_only_where_it_is_and_mark_the_species():
+    """Boundary criterion: drawn where Re λ₂ changes sign in the range (l̂1 through 0), not otherwise."""
+    crossing = {**L1, "min": {"value": -0.2, "unit": "body_length"}, "points": 5}
+    legend, labels = _legend_and_labels(run_sweep(parse_sweep(_spec([crossing, PHI], [TRIM_N]))))
+    assert any("mode 2 turns stable" in t for t in legend)
+    assert "Fruit fly" in labels and "Stalk-eyed fly" in labels  # l̂1 0.2 and 0.25 at Φ = 140°
+    legend, labels = _legend_and_labels(run_sweep(parse_sweep(_spec([L1, PHI], [TRIM_N]))))
+    assert not any("mode 2" in t for t in legend)
+
+
+def test_parquet_table_when_pyarrow_is_installed(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    from mavctl.sweep_report import write_parquet
+
+    r = run_sweep(parse_sweep(_spec([L1], [TRIM_N])))
+    table = pq.read_table(write_parquet(r, tmp_path / "t.parquet"))
+    assert table.num_rows == r.size and np.array_equal(table["growth_rate"].to_numpy(), r.columns["growth_rate"])
