@@ -24,7 +24,7 @@ control matrix B comes from the same derivatives.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -300,7 +300,7 @@ def trim(d: Designs, tol: float = 1e-14, max_iterations: int = 30) -> BatchTrim:
     r = r0
     for _ in range(max_iterations):
         r, jac = _residual(cur)
-        done = np.max(np.abs(r), axis=1) <= tol
+        done = np.max(np.abs(r[:, [2, 4]]), axis=1) <= tol  # what the two trim variables can zero
         if done.all():
             break
         if variable == "flap_frequency":

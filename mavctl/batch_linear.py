@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .batch import BatchTrim, Designs, damping, inertia_matrices, jacobians, reference_scales, trim, trimmed
-from .signals import MODE_NAMES, STATE_INDEX, SUBSYSTEMS
+from .signals import STATE_INDEX, SUBSYSTEMS
 
 
 # -- hover matrix ---------------------------------------------------------------------------
@@ -88,10 +88,6 @@ def modes(d: Designs, A: np.ndarray) -> BatchModes:
     eig = np.stack([lon[:, 2], lon[:, 1], lon[:, 0], lat[:, 0], lat[:, 1], lat[:, 2]], axis=1)
     both = np.concatenate([lon_vals, lat_vals], axis=1)
     return BatchModes(eigenvalues=eig, all_eigenvalues=both, growth_rate=both.real.max(axis=1))
-
-
-#: mode number → name, for tables
-MODE_COLUMNS: dict[int, str] = dict(MODE_NAMES)
 
 
 # -- everything at once ---------------------------------------------------------------------
