@@ -232,22 +232,13 @@ def wrench_and_jacobian(d: Designs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return total, jac
 
 
-def mixer_columns(inputs: tuple[str, ...]) -> list[dict[str, float]]:
-    """Per input, {parameter: coefficient} — :data:`mavctl.plant.MIXER`'s definition, restated
-    here because the plant comes after this module (tested equal)."""
-    table = {"stroke_amplitude": {"left_stroke_amplitude": 1.0, "right_stroke_amplitude": 1.0},
-             "stroke_amplitude_differential": {"left_stroke_amplitude": 1.0, "right_stroke_amplitude": -1.0},
-             "stroke_offset": {"left_stroke_offset": 1.0, "right_stroke_offset": 1.0},
-             "split_cycle_differential": {"left_split_cycle": 1.0, "right_split_cycle": -1.0},
-             "flap_frequency": {"flap_frequency": 1.0}}
-    return [table[name] for name in inputs]
-
-
-def control_matrices(d: Designs, inputs: tuple[str, ...]) -> np.ndarray:
-    """(B, 12, m) input matrix B at hover for ``inputs`` (as :class:`mavctl.plant.Plant`'s B)."""
+def control_matrices(d: Designs, mixer: list[dict[str, float]]) -> np.ndarray:
+    """(B, 12, m) input matrix B at hover (as :class:`mavctl.plant.Plant`'s B): ``mixer`` gives per
+    input {"<side>_<parameter>" or "flap_frequency": coefficient} — :data:`mavctl.plant.MIXER`'s
+    entries, which the caller passes (the plant comes after this module)."""
     _w, jac = wrench_and_jacobian(d)
-    F = np.stack([sum(c * jac[p] for p, c in col.items()) for col in mixer_columns(inputs)], axis=2)  # (B,6,m)
-    Bm = np.zeros((len(d), 12, len(inputs)))
+    F = np.stack([sum(c * jac[p] for p, c in col.items()) for col in mixer], axis=2)  # (B,6,m)
+    Bm = np.zeros((len(d), 12, len(mixer)))
     Bm[:, 0:3] = F[:, 0:3] / d.mass[:, None, None]
     Bm[:, 3:6] = np.linalg.solve(inertia_matrices(d), F[:, 3:6])
     return Bm

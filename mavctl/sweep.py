@@ -25,6 +25,7 @@ import numpy as np
 
 from . import batch, batch_control, batch_linear
 from .controllers.spec import load_spec
+from .plant import MIXER
 from .errors import ArgumentError, MavctlError
 from .scenarios import load_scenarios
 from .scheduler import distributed_module, scheduler_security
@@ -141,7 +142,7 @@ def _analytical_job(job: tuple[SweepSpec, batch.Designs]) -> dict[str, Any]:
     d = _with_trim(spec, d)
     res = batch_linear.analyze(d, trim_first=spec.trim != "none")
     at = res.designs
-    Bm = batch.control_matrices(at, d.base.inputs)
+    Bm = batch.control_matrices(at, [MIXER[name] for name in d.base.inputs])
     lift = res.trim.lift_over_weight_untrimmed
     if spec.trim == "none":
         lift = batch.wrench_and_jacobian(d)[0][:, 2] / d.weight

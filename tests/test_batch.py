@@ -117,23 +117,18 @@ def test_results_do_not_depend_on_the_batch():
         assert np.array_equal(alone.modes.eigenvalues[0], together.modes.eigenvalues[i])
 
 
-def test_mixer_matches_the_plant():
-    inputs = tuple(MIXER)
-    assert batch.mixer_columns(inputs) == [MIXER[k] for k in inputs]
-
-
 @pytest.fixture(scope="module")
 def fruit_fly_batch(plants):
     p = plants("fruit_fly")
     d = batch.Designs.from_vehicle(p.vehicle)
     res = batch_linear.analyze(d)
-    return p, d, res, batch.control_matrices(res.designs, p.inputs)
+    return p, d, res, batch.control_matrices(res.designs, [MIXER[k] for k in p.inputs])
 
 
 def test_input_matrix_equals_the_plants(plants, species):
     p = plants(species)
     res = batch_linear.analyze(batch.Designs.from_vehicle(p.vehicle))
-    B = batch.control_matrices(res.designs, p.inputs)[0]
+    B = batch.control_matrices(res.designs, [MIXER[k] for k in p.inputs])[0]
     scale = (p.limits.upper - p.limits.lower)[None, :] / p.state_scales()[:, None]  # dimensionless B
     assert np.max(np.abs(B - p.B) * scale) <= TOL * np.max(np.abs(p.B) * scale)
     assert np.max(np.abs(res.A[0] - p.A)) <= TOL * np.max(np.abs(p.A))
