@@ -129,6 +129,8 @@ def _map(ax, fig, result, keep, values, title, cmap, boundaries=True) -> None:
         tri = mtri.Triangulation(x[good], y[good])
         cs = ax.tricontourf(tri, z[good], levels=24, cmap=cmap)
         fig.colorbar(cs, ax=ax, shrink=0.9)
+    if result.spec.sampling != "grid":
+        ax.plot(x[good], y[good], "k.", ms=1.5)  # the sampled designs
     if (~good).any():
         ax.scatter(x[~good], y[~good], s=6, c="0.6", marker="x", label="no trim / no LQR")
     if boundaries:
