@@ -139,13 +139,15 @@ def _map(ax, fig, result, keep, values, title, cmap, boundaries=True) -> None:
                                   ("mode5_re", "c:", "mode 5 turns stable (Re λ₅ = 0)")):
             _boundary(ax, x, y, np.asarray(result.columns[col], float)[keep], style, label)
     shown = [p for p in species_points(result) if x.min() <= p[1] <= x.max() and y.min() <= p[2] <= y.max()]
+    span_x, span_y = max(np.ptp(x), 1e-300), max(np.ptp(y), 1e-300)
     for k, (label, sx, sy) in enumerate(shown):
         ax.plot(sx, sy, "r*", ms=12, mec="k", label="bundled species (own values)" if k == 0 else None)
-        ax.annotate(label.split(" (")[0], (sx, sy), xytext=(5, 5 if k % 2 == 0 else -11), textcoords="offset points",
-                    fontsize=8)
+        near = sum(abs(ox - sx) < 0.2 * span_x and abs(oy - sy) < 0.05 * span_y for _, ox, oy in shown[:k])
+        ax.annotate(label.split(" (")[0], (sx, sy), xytext=(5, 4 + 10 * near), textcoords="offset points",
+                    fontsize=8)  # labels of neighbouring species stacked
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="lower right", fontsize=7, framealpha=0.8)
+        ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
 
 
 def _boundary(ax, x, y, z, style, label) -> None:
