@@ -142,16 +142,20 @@ def _select_scenarios(file: str | None, names: list[str] | None):
 def cmd_verify(args: argparse.Namespace) -> int:
     from .closed_loop import SimulationOptions
     from .controllers import design_for
-    from .verify import verify
+    from .verify import check_timeseries_directory, verify, write_timeseries
 
     fidelities = parse_fidelities(args.fidelity)
     scenarios = _select_scenarios(args.scenarios, args.scenario)
     check_scheduler(args.scheduler)
+    if args.timeseries is not None:
+        check_timeseries_directory(args.timeseries)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
     controller = design_for(args.plant, args.spec)
     result = verify(controller, scenarios, fidelities, options, margins=not args.no_margins,
                     monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
                     scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty())
+    if args.timeseries is not None:
+        write_timeseries(result, args.timeseries)
     if args.json:
         print_json(result.to_dict())
     else:
@@ -182,6 +186,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 def output_files(args: argparse.Namespace) -> list[Path]:
     """The files a command writes (for the supervisor's cleanup); cheap, no file is read."""
     try:
+        if args.command == "verify" and args.timeseries:   # its temporaries are .<name>.npz.<pid>.tmp
+            return [Path(args.timeseries) / "timeseries.npz"]
         return [path for _plant, path in report_targets(args.plant, args.all, args.output)] \
             if args.command == "report" else []
     except MavctlError:

@@ -132,6 +132,9 @@ def _add_verify(sub) -> None:
                    help="run the Monte Carlo on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, "
                         "connected to and checked before any compute (needs mavctl[dask]; the scheduler must "
                         "be trusted: results travel by pickle)")
+    p.add_argument("--timeseries", default=None, metavar="DIR",
+                   help="write each run's time series to DIR (created if missing) as <scenario>__<fidelity>.npz: "
+                        "t, beats, x, x_mean, u, u_command, wind, reference, saturated, names and units")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_verify)
 

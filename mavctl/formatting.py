@@ -268,7 +268,7 @@ def format_verification(result) -> str:
     failed = [r for r in result.runs if not r.passed]
     if failed:
         lines += ["", "Failures"]
-        lines += [f"  {r.scenario} [{r.fidelity}]: {'; '.join(r.failures)}" for r in failed]
+        lines += [f"  {r.scenario} [{r.fidelity}]: {'; '.join(map(str, r.failures))}" for r in failed]
     lines += _fallback_lines(result.runs)
     if result.fidelity_comparison:
         lines += ["", "Averaged vs wingbeat-resolved response (max scaled difference ÷ max scaled response)"]

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from .closed_loop import Run
 from .plant import Plant
 from .scales import noise_scales
-from .scenario_kinds import position_error
+from .scenario_kinds import Criteria, position_error
 from .signals import STATE_INDEX
 
 _ATTITUDE = [STATE_INDEX["phi_b"], STATE_INDEX["theta_b"]]
@@ -28,7 +28,8 @@ _ATTITUDE = [STATE_INDEX["phi_b"], STATE_INDEX["theta_b"]]
 
 @dataclass(frozen=True)
 class Metrics:
-    """Per-run metrics (SI unless stated; None where not applicable).
+    """Per-run metrics (SI unless stated; None where not applicable).  Every metric is
+    reported whether or not a criterion checks it; :data:`METRIC_UNITS` gives the units.
 
     peak_attitude : largest |φ_b| or |θ_b| [rad]
     peak_position_deviation : largest distance from the commanded position [m]
@@ -36,9 +37,12 @@ class Metrics:
     overshoot : position or heading steps: overshoot beyond the command ÷ the step [-]
     peak_input / rms_input : largest / RMS applied input ÷ its limit, worst input [-]
     peak_command : largest commanded input ÷ its limit [-]
+    input_rate : largest change of an applied input from one wingbeat to the next (from trim
+        before the first) ÷ its rate limit per wingbeat, or ÷ its half range where the
+        vehicle gives no rate limit; worst input [-]
     saturation_fraction : share of beats with any input at a range or rate limit [-]
-    final_error : normalised error at the end [-]
-    final_position_error : distance from the command at the end [m]
+    final_error : normalised error at the end (the steady-state error) [-]
+    final_position_error : distance from the command at the end [m]; ``final_position_error_R`` ÷ R [R]
     diverged : bool;  divergence : why and when it diverged (None if it did not)
     fallback_share : share of the controller's samples that fell back from its solver [-]
     fallbacks : those samples per fallback kind (empty for a linear law)
@@ -59,19 +63,60 @@ class Metrics:
     divergence: str | None = None
     fallback_share: float = 0.0
     fallbacks: dict[str, int] = field(default_factory=dict)
+    input_rate: float = math.nan
+    final_position_error_R: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["peak_attitude_deg"] = math.degrees(self.peak_attitude) if math.isfinite(self.peak_attitude) else None
+        d["units"] = dict(METRIC_UNITS)
         return d
+
+
+#: the unit of each :class:`Metrics` field (and of its ``to_dict`` keys) — "-" dimensionless
+#: (a fraction: 0.2 = 20%), "wingbeats" a count of beats; the JSON convention of every output
+METRIC_UNITS: dict[str, str] = {
+    "peak_attitude": "rad", "peak_attitude_deg": "deg", "peak_position_deviation": "m",
+    "settling_beats": "wingbeats", "settling_time": "s", "overshoot": "-", "peak_input": "-", "rms_input": "-",
+    "peak_command": "-", "input_rate": "-", "saturation_fraction": "-", "final_error": "-",
+    "final_position_error": "m", "final_position_error_R": "R", "fallback_share": "-", "fallbacks": "samples"}
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One violated criterion of a verdict.
+
+    criterion : the criterion's key in a scenario file (``overshoot_limit``, ``settle_wingbeats``…),
+        or ``diverged``;  value : the run's metric (None: e.g. it never settled);
+    limit : the criterion's limit (None where there is none);  unit : of value and limit;
+    message : one readable sentence, also ``str(failure)``
+    """
+
+    criterion: str
+    value: float | None
+    limit: float | None
+    unit: str
+    message: str
+
+    def __str__(self) -> str:
+        return self.message
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"criterion": self.criterion, "value": self.value, "limit": self.limit, "unit": self.unit,
+                "message": self.message}
 
 
 @dataclass(frozen=True)
 class Verdict:
-    """passed : bool; failures : one sentence per failed criterion."""
+    """passed : bool; failures : one :class:`Failure` per violated criterion."""
 
     passed: bool
-    failures: tuple[str, ...]
+    failures: tuple[Failure, ...]
+
+    @property
+    def messages(self) -> tuple[str, ...]:
+        """The failures as sentences."""
+        return tuple(f.message for f in self.failures)
 
 
 def normalised_error(run: Run, plant: Plant) -> np.ndarray:
@@ -95,6 +140,13 @@ def _settling_beats(run: Run, e: np.ndarray) -> float | None:
     return float(outside[-1] + 1) if outside[-1] + 1 < len(e) - onset else None
 
 
+def rate_scale(plant: Plant) -> np.ndarray:
+    """(m,) what an input's change in one wingbeat is measured against: its rate limit per beat,
+    or its half range where the vehicle gives no (a non-finite) rate limit [SI]."""
+    per_beat = plant.limits.per_beat(plant.dt)
+    return np.where(np.isfinite(per_beat), per_beat, 0.5 * (plant.limits.upper - plant.limits.lower))
+
+
 def compute_metrics(run: Run, plant: Plant) -> Metrics:
     """The :class:`Metrics` of ``run`` on ``plant`` (its scales, limits and beat)."""
     sc = run.scenario
@@ -115,6 +167,8 @@ def compute_metrics(run: Run, plant: Plant) -> Metrics:
     peak_in = float(np.max(np.abs(u) / limit)) if len(u) else math.nan
     rms_in = float(np.max(np.sqrt(np.mean((u / limit) ** 2, axis=0)))) if len(u) else math.nan
     peak_cmd = float(np.max(np.abs(uc) / limit)) if len(uc) else math.nan
+    rate_in = float(np.max(np.abs(np.diff(np.vstack([np.zeros(u.shape[1]), u]), axis=0)) / rate_scale(plant))) \
+        if len(u) else math.nan
     steps = int(np.sum(np.isfinite(run.u).all(axis=1)))
     sat = float(np.sum(run.saturated[:steps]) / steps) if steps else 1.0
     last = np.nonzero(np.isfinite(e))[0]
@@ -124,30 +178,67 @@ def compute_metrics(run: Run, plant: Plant) -> Metrics:
                    settling_time=None if settling is None else settling * plant.dt, overshoot=overshoot,
                    peak_input=peak_in, rms_input=rms_in, peak_command=peak_cmd, saturation_fraction=sat,
                    final_error=final, final_position_error=final_pos, diverged=run.diverged,
-                   divergence=run.divergence, fallback_share=run.fallback_share, fallbacks=dict(run.fallbacks))
+                   divergence=run.divergence, fallback_share=run.fallback_share, fallbacks=dict(run.fallbacks),
+                   input_rate=rate_in, final_position_error_R=final_pos / plant.vehicle.wing_length)
+
+
+#: relative round-off below which a value counts as at, not beyond, its limit
+_ROUND_OFF = 1e-9
+
+
+def _above(criterion: str, value: float | None, limit: float | None, unit: str, what: str,
+           shown: Callable[[float], str] = "{:.3g}".format) -> list[Failure]:
+    """[the Failure] when ``value`` exceeds ``limit`` by more than round-off (1e-9 of it: an input
+    rate-limited to exactly its limit passes); a None limit or value is not checked."""
+    if limit is None or value is None or not value > limit + _ROUND_OFF * abs(limit):
+        return []
+    return [Failure(criterion, float(value), float(limit), unit,
+                    f"{what} {shown(value)} > {criterion} {shown(limit)}")]
+
+
+def _settling_failures(m: Metrics, c: Criteria) -> list[Failure]:
+    if c.settle_wingbeats is None and c.settle_seconds is None:
+        return []
+    if m.settling_beats is None:
+        key, limit, unit = (("settle_wingbeats", c.settle_wingbeats, "wingbeats") if c.settle_wingbeats is not None
+                            else ("settle_seconds", c.settle_seconds, "s"))
+        return [Failure(key, None, limit, unit,
+                        f"did not settle (normalised error ≤ {c.settle_tolerance:g}) within the run")]
+    return (_above("settle_wingbeats", m.settling_beats, c.settle_wingbeats, "wingbeats", "settling time",
+                   "{:.0f} wingbeats".format)
+            + _above("settle_seconds", m.settling_time, c.settle_seconds, "s", "settling time", "{:.3g} s".format))
 
 
 def verdict(metrics: Metrics, run: Run) -> Verdict:
-    """Pass/fail of ``metrics`` against the criteria of ``run``'s scenario, with the reasons."""
-    c = run.scenario.criteria
-    fails = []
-    if metrics.diverged:
-        fails.append(f"diverged ({metrics.divergence or 'attitude passed 90° or the state became non-finite'})")
-    if metrics.peak_attitude > c.attitude_limit:
-        fails.append(f"peak attitude {math.degrees(metrics.peak_attitude):.1f}° > {math.degrees(c.attitude_limit):.1f}°")
-    if c.settle_wingbeats is not None:
-        if metrics.settling_beats is None:
-            fails.append(f"did not settle (normalised error ≤ {c.settle_tolerance:g}) within the run")
-        elif metrics.settling_beats > c.settle_wingbeats:
-            fails.append(f"settled after {metrics.settling_beats:.0f} wingbeats > {c.settle_wingbeats:g}")
-    if metrics.saturation_fraction > c.max_saturation_fraction:
-        fails.append(f"inputs saturated in {metrics.saturation_fraction:.0%} of beats > {c.max_saturation_fraction:.0%}")
-    if metrics.peak_command > 1.0 + c.input_excess:
-        fails.append(f"commanded input reached {metrics.peak_command:.2f}× its limit > {1 + c.input_excess:.2f}×")
-    if metrics.fallback_share > c.max_fallback_share:
-        kinds = ", ".join(f"{n} {kind}" for kind, n in metrics.fallbacks.items())
-        fails.append(f"the controller fell back in {metrics.fallback_share:.1%} of its samples ({kinds}) > "
-                     f"max_fallback_share {c.max_fallback_share:.1%}")
+    """Pass/fail of ``metrics`` against the criteria of ``run``'s scenario: one :class:`Failure`
+    per violated criterion, named by its scenario-file key, with the value and the limit."""
+    c, m = run.scenario.criteria, metrics
+    fails: list[Failure] = []
+    if m.diverged:
+        why = m.divergence or "attitude passed 90° or the state became non-finite"
+        fails.append(Failure("diverged", None, None, "", f"diverged ({why})"))
+    deg = "{:.1f}°".format
+    fails += _above("attitude_limit", m.peak_attitude, c.attitude_limit, "rad", "peak attitude",
+                    lambda x: deg(math.degrees(x)))
+    fails += _above("overshoot_limit", m.overshoot, c.overshoot_limit, "-", "overshoot", "{:.1%}".format)
+    fails += _settling_failures(m, c)
+    if not m.diverged:
+        fails += _above("max_final_error", m.final_error, c.max_final_error, "-", "final normalised error")
+        fails += _above("max_final_position_error", m.final_position_error_R, c.max_final_position_error, "R",
+                        "final position error",
+                        "{:.3g} R".format)
+    fails += _above("max_peak_input", m.peak_input, c.max_peak_input, "-", "peak input ÷ limit")
+    fails += _above("max_rms_input", m.rms_input, c.max_rms_input, "-", "RMS input ÷ limit")
+    fails += _above("max_input_rate", m.input_rate, c.max_input_rate, "-", "input change per beat ÷ rate limit")
+    fails += _above("max_saturation_fraction", m.saturation_fraction, c.max_saturation_fraction, "-",
+                    "share of beats saturated", "{:.0%}".format)
+    fails += _above("input_excess", m.peak_command, 1.0 + c.input_excess, "-",
+                    "commanded input ÷ limit", "{:.2f}×".format)
+    if m.fallback_share > c.max_fallback_share:
+        kinds = ", ".join(f"{n} {kind}" for kind, n in m.fallbacks.items())
+        fails.append(Failure("max_fallback_share", m.fallback_share, c.max_fallback_share, "-",
+                             f"the controller fell back in {m.fallback_share:.1%} of its samples ({kinds}) > "
+                             f"max_fallback_share {c.max_fallback_share:.1%}"))
     return Verdict(passed=not fails, failures=tuple(fails))
 
 

@@ -60,13 +60,24 @@ class Scaled:
 
 @dataclass(frozen=True)
 class Criteria:
-    """Pass/fail criteria of a run.
+    """Pass/fail criteria of a run; the field names are the keys of a scenario file's
+    ``[criteria]`` tables.  None: not checked.  A criterion a scenario kind has no value
+    for (the overshoot of a gust) is not checked for that kind.
 
     attitude_limit : float — |φ_b|, |θ_b| must stay below [rad] (default 30°)
+    overshoot_limit : float | None — position and heading steps: overshoot beyond the command
+        ÷ the step [-] (0.2 = 20%)
     settle_wingbeats : float | None — settled within this many wingbeats of the disturbance
         onset (None: not required, e.g. for turbulence)
+    settle_seconds : float | None — settled within this many seconds of the onset [s]
     settle_tolerance : float — the normalised error (see :mod:`mavctl.metrics`) counts as
         settled below this [-]
+    max_final_error : float | None — normalised error at the end of the run [-]
+    max_final_position_error : float | None — distance from the commanded position at the end [R]
+    max_peak_input : float | None — largest applied input ÷ its limit, worst input [-]
+    max_rms_input : float | None — RMS applied input ÷ its limit, worst input [-]
+    max_input_rate : float | None — largest change of an applied input in one wingbeat ÷ its
+        rate limit per wingbeat (÷ its half range if the vehicle gives no rate limit) [-]
     max_saturation_fraction : float — largest share of beats with any input saturated [-]
     input_excess : float — the commanded input may exceed its limit by at most this share
         of the limit [-] (0: never saturate)
@@ -75,11 +86,23 @@ class Criteria:
     """
 
     attitude_limit: float = 30 * DEG
-    settle_wingbeats: float | None = 200.0
+    overshoot_limit: float | None = 0.25
+    settle_wingbeats: float | None = 100.0
+    settle_seconds: float | None = None
     settle_tolerance: float = 0.1
-    max_saturation_fraction: float = 0.25
+    max_final_error: float | None = 0.1
+    max_final_position_error: float | None = 0.1
+    max_peak_input: float | None = 1.0
+    max_rms_input: float | None = 0.5
+    max_input_rate: float | None = 1.0
+    max_saturation_fraction: float = 0.1
     input_excess: float = 1.0
     max_fallback_share: float = 0.05
+
+
+#: the criteria that need the run to settle: not checked for a kind that does not settle by
+#: default (turbulence) unless its scenario's own ``criteria`` table gives them
+SETTLING_CRITERIA = ("settle_wingbeats", "settle_seconds", "max_final_error", "max_final_position_error")
 
 
 @dataclass(frozen=True, kw_only=True)

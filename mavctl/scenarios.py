@@ -22,7 +22,7 @@ from ._schema import (UNITS, Number, Quantity, String, Validator, identifier, in
 from . import _files
 from .errors import SpecFileError
 from .scales import DEG
-from .scenario_kinds import (KINDS, SCENARIO_KINDS, Criteria, GustScenario, HeadingStepScenario,
+from .scenario_kinds import (KINDS, SCENARIO_KINDS, SETTLING_CRITERIA, Criteria, GustScenario, HeadingStepScenario,
                              InitialScenario, ModeScenario, PositionStepScenario, Scaled, Scenario,
                              TurbulenceScenario, WindStepScenario, mode_perturbation)
 from .signals import STATES
@@ -34,13 +34,24 @@ __all__ = ["KINDS", "SCENARIO_KINDS", "Criteria", "GustScenario", "HeadingStepSc
 
 # -- files -------------------------------------------------------------------------------
 
+_DEFAULT = Criteria()
+#: the criteria keys of a ``[criteria]`` table, defaults from :class:`Criteria`
 _CRITERIA = {
-    "attitude_limit": Quantity("angle", required=False, default=30 * DEG, check=positive),
-    "settle_wingbeats": Number(required=False, default=200.0, check=positive),
-    "settle_tolerance": Number(required=False, default=0.1, check=positive),
-    "max_saturation_fraction": Number(required=False, default=0.25, check=in_range(0.0, 1.0)),
-    "input_excess": Number(required=False, default=1.0, check=nonnegative),
-    "max_fallback_share": Number(required=False, default=0.05, check=in_range(0.0, 1.0)),
+    "attitude_limit": Quantity("angle", required=False, default=_DEFAULT.attitude_limit, check=positive),
+    "overshoot_limit": Number(required=False, default=_DEFAULT.overshoot_limit, check=nonnegative),
+    "settle_wingbeats": Number(required=False, default=_DEFAULT.settle_wingbeats, check=positive),
+    "settle_seconds": Number(required=False, default=_DEFAULT.settle_seconds, check=positive),
+    "settle_tolerance": Number(required=False, default=_DEFAULT.settle_tolerance, check=positive),
+    "max_final_error": Number(required=False, default=_DEFAULT.max_final_error, check=positive),
+    "max_final_position_error": Number(required=False, default=_DEFAULT.max_final_position_error,
+                                       check=positive),
+    "max_peak_input": Number(required=False, default=_DEFAULT.max_peak_input, check=positive),
+    "max_rms_input": Number(required=False, default=_DEFAULT.max_rms_input, check=positive),
+    "max_input_rate": Number(required=False, default=_DEFAULT.max_input_rate, check=positive),
+    "max_saturation_fraction": Number(required=False, default=_DEFAULT.max_saturation_fraction,
+                                      check=in_range(0.0, 1.0)),
+    "input_excess": Number(required=False, default=_DEFAULT.input_excess, check=nonnegative),
+    "max_fallback_share": Number(required=False, default=_DEFAULT.max_fallback_share, check=in_range(0.0, 1.0)),
 }
 
 _SCENARIO_KEYS = {
@@ -168,11 +179,9 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
                 v.fail(f"{where}.{key}", f"missing: a '{cls.kind}' scenario needs {', '.join(cls.needs)}")
         if "start_beat" in cls.takes and d["start_beat"] >= d["beats"]:
             v.fail(f"{where}.start_beat", f"{d['start_beat']} is not before the end of the run ({d['beats']} beats)")
-        settle = crit["settle_wingbeats"] if cls.settles_by_default or "settle_wingbeats" in crit_raw else None
-        criteria = Criteria(attitude_limit=crit["attitude_limit"], settle_wingbeats=settle,
-                            settle_tolerance=crit["settle_tolerance"],
-                            max_saturation_fraction=crit["max_saturation_fraction"],
-                            input_excess=crit["input_excess"], max_fallback_share=crit["max_fallback_share"])
+        # a kind that does not settle (turbulence) is held to the settling criteria only where its own table asks
+        criteria = Criteria(**{k: (None if k in SETTLING_CRITERIA and not cls.settles_by_default
+                                   and k not in crit_raw else crit[k]) for k in _CRITERIA})
         common = {"name": d["name"], "beats": d["beats"], "description": d["description"], "criteria": criteria}
         out.append(cls.from_table(common, values))
     return out

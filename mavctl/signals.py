@@ -9,6 +9,10 @@ from .errors import ArgumentError
 #: world z up.
 STATES: tuple[str, ...] = ("u", "v", "w", "p", "q", "r", "phi_b", "theta_b", "psi_b", "x", "y", "z")
 
+#: The unit of each state (SI).
+STATE_UNITS: dict[str, str] = {**dict.fromkeys(("u", "v", "w"), "m/s"), **dict.fromkeys(("p", "q", "r"), "rad/s"),
+                               **dict.fromkeys(("phi_b", "theta_b", "psi_b"), "rad"), **dict.fromkeys("xyz", "m")}
+
 #: The decoupled subsystems of the paper's eq. (27).
 LONGITUDINAL: tuple[str, ...] = ("u", "w", "q", "theta_b")
 LATERAL: tuple[str, ...] = ("v", "p", "r", "phi_b")

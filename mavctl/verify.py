@@ -8,33 +8,49 @@ plant input and (optionally) a Monte Carlo campaign over parameter uncertainty.
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from .closed_loop import FIDELITIES, Run, SimulationOptions, simulate
 from .controllers.base import Controller
 from .errors import ArgumentError
-from .metrics import Metrics, compute_metrics, fidelity_difference, verdict
+from ._json import stamped
+from ._output import write_atomically
+from ._schema import shown_text
+from .metrics import Failure, Metrics, compute_metrics, fidelity_difference, verdict
 from .plant import Plant, build_plant
 from .robustness import Margins, MonteCarloResult, check_samples, loop_margins, monte_carlo
 from .scheduler import check_scheduler
 from .scenarios import Scenario, load_scenarios
+from .signals import INPUT_UNITS, STATE_UNITS, STATES
+
+
+#: the version of the layout of :meth:`Verification.to_dict` (``schema`` "mavctl.verify/1")
+VERIFY_SCHEMA = 1
 
 
 @dataclass(frozen=True)
 class RunResult:
+    """One scenario at one fidelity: its verdict (``passed``, ``failures``: one
+    :class:`~mavctl.metrics.Failure` per violated criterion), metrics and the run itself."""
+
     scenario: str
     fidelity: str
     passed: bool
-    failures: tuple[str, ...]
+    failures: tuple[Failure, ...]
     metrics: Metrics
     run: Run = field(repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "fidelity": self.fidelity, "passed": self.passed,
-                "failures": list(self.failures), "samples": self.run.samples, "metrics": self.metrics.to_dict()}
+                "failures": [f.to_dict() for f in self.failures], "samples": self.run.samples,
+                "metrics": self.metrics.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -61,7 +77,7 @@ class FidelityComparison:
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "difference": self.difference, "difference_raw": self.difference_raw,
                 "verdicts": {"averaged": self.averaged_passed, "resolved": self.resolved_passed},
-                "agree": self.agree}
+                "agree": self.agree, "units": {"difference": "-", "difference_raw": "-"}}
 
 
 @dataclass(frozen=True)
@@ -79,12 +95,14 @@ class Verification:
         return all(r.passed for r in self.runs)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"plant": self.plant, "controller": self.controller, "passed": self.passed,
+        """The JSON of ``mavctl verify`` (schema ``mavctl.verify/1``, see :mod:`mavctl._json`)."""
+        return stamped("verify", {
+                "plant": self.plant, "controller": self.controller, "passed": self.passed,
                 "runs": [r.to_dict() for r in self.runs], "fidelity_comparison": [c.to_dict() for c in self.fidelity_comparison],
                 "margins": None if self.margins is None else self.margins.to_dict(),
                 "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
                 "options": {"input_delay": self.options.input_delay, "sensor_noise": self.options.sensor_noise,
-                            "seed": self.options.seed}}
+                            "seed": self.options.seed, "units": {"sensor_noise": "-"}}}, VERIFY_SCHEMA)
 
 
 def _run_all(controller: Controller, scenarios: Sequence[Scenario], fidelities: Sequence[str],
@@ -169,3 +187,66 @@ def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
     return Verification(plant=plant.vehicle.name, controller=controller.name, runs=runs,
                         fidelity_comparison=comparison, margins=mar, monte_carlo=mc, options=options)
 
+
+
+# -- time series out ----------------------------------------------------------------------
+
+#: the fields of a time-series file (:func:`write_timeseries`), with their units; "states" and
+#: "inputs" mean one unit per state (:data:`~mavctl.signals.STATE_UNITS`) or input
+#: (:data:`~mavctl.signals.INPUT_UNITS`) along the last axis
+TIMESERIES_FIELDS: dict[str, str] = {
+    "t": "s", "beats": "wingbeats", "x": "states", "x_mean": "states", "u": "inputs", "u_command": "inputs",
+    "wind": "m/s", "reference": "states", "saturated": "-"}
+
+
+def check_timeseries_directory(directory: str | Path) -> Path:
+    """Refuse a time-series directory before any compute: it must be a writable directory, or
+    not yet exist below a writable one (it is created then).  Nothing is created here."""
+    d = Path(directory)
+    if not str(directory).strip():
+        raise ArgumentError("--timeseries: the directory name is empty")
+    if d.exists() and not d.is_dir():
+        raise ArgumentError(f"{shown_text(str(d))}: exists and is not a directory (--timeseries names a directory)")
+    existing = d
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise ArgumentError(f"{shown_text(str(d))}: cannot write in {shown_text(str(existing))} "
+                            "(--timeseries needs a writable directory)")
+    return d
+
+
+def timeseries_arrays(result: RunResult, vehicle: str) -> dict[str, np.ndarray]:
+    """The arrays of one run's time-series file (fields: :data:`TIMESERIES_FIELDS`; names and units) of
+    ``vehicle`` (its name)."""
+    from . import __version__
+
+    run = result.run
+    units = {k: (v if v not in ("states", "inputs") else
+                 [STATE_UNITS[s] for s in STATES] if v == "states" else [INPUT_UNITS.get(n, "") for n in run.inputs])
+             for k, v in TIMESERIES_FIELDS.items()}
+    return {"t": run.t, "beats": np.arange(len(run.t)), "x": run.x, "x_mean": run.x_mean, "u": run.u,
+            "u_command": run.u_command, "wind": run.wind, "reference": run.reference, "saturated": run.saturated,
+            "states": np.array(STATES), "inputs": np.array(run.inputs), "units": np.array(json.dumps(units)),
+            "mavctl_version": np.array(__version__), "scenario": np.array(result.scenario),
+            "fidelity": np.array(result.fidelity), "vehicle": np.array(vehicle)}
+
+
+def write_timeseries(verification: Verification, directory: str | Path) -> list[Path]:
+    """Write each run's time series to ``directory`` (created if missing): one
+    ``<scenario>__<fidelity>.npz`` per run, each written atomically; returns the paths.
+    The fields are listed in the README ("Time series")."""
+    d = check_timeseries_directory(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for r in verification.runs:
+        arrays = timeseries_arrays(r, verification.plant)
+
+        def write(tmp: Path, arrays=arrays) -> None:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+
+        target = d / f"{r.scenario}__{r.fidelity}.npz"
+        write_atomically(target, write)
+        paths.append(target)
+    return paths

@@ -112,7 +112,7 @@ def test_a_run_whose_state_becomes_non_finite_is_diverged_with_the_reason(plant)
     run = simulate(_Broken(plant), InitialScenario(name="rest", beats=20, state="u", amplitude=Scaled(0.0)))
     assert run.diverged and run.divergence.startswith("at beat 3:") and "not finite" in run.divergence
     v = verdict(compute_metrics(run, plant), run)
-    assert not v.passed and any("diverged (at beat 3:" in f for f in v.failures)
+    assert not v.passed and any("diverged (at beat 3:" in f for f in v.messages)
 
 
 def test_a_run_that_leaves_the_state_bound_is_diverged(laws, plant):
@@ -121,7 +121,7 @@ def test_a_run_that_leaves_the_state_bound_is_diverged(laws, plant):
     run = simulate(laws["lqr"], sc)                  # refused at beat 0: the controller never runs
     assert run.diverged and run.samples == 0 and "beyond" in run.divergence
     v = verdict(compute_metrics(run, plant), run)
-    assert not v.passed and "beyond" in v.failures[0]
+    assert not v.passed and "beyond" in v.failures[0].message
 
 
 # -- fallbacks ------------------------------------------------------------------------------------
@@ -152,13 +152,13 @@ def test_a_linear_law_has_no_fallbacks(laws):
 def test_a_run_above_max_fallback_share_fails_naming_the_criterion(infeasible_run, plant):
     run, _ = infeasible_run
     m = compute_metrics(run, plant)
-    failures = verdict(m, run).failures
+    failures = verdict(m, run).messages
     assert any("max_fallback_share 5.0%" in f and "relaxed (primal infeasible)" in f for f in failures)
     # overridden per scenario: the same run under a looser limit has no fallback failure
     from dataclasses import replace
     loose = replace(run, scenario=replace(run.scenario, criteria=replace(run.scenario.criteria,
                                                                          max_fallback_share=1.0)))
-    assert not any("max_fallback_share" in f for f in verdict(m, loose).failures)
+    assert not any("max_fallback_share" in f for f in verdict(m, loose).messages)
 
 
 def test_verify_shows_the_fallbacks_in_text_and_json(infeasible_run, plant):
