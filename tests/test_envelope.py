@@ -47,10 +47,11 @@ def test_symmetric_directions_agree(gust_y):
 
 
 def test_envelope_shrinks_with_the_input_limits(lqr, gust_y):
-    """Halving the simulated plant's input range and rate limits shrinks the envelope."""
+    """Quartering the simulated plant's input range and rate limits shrinks the envelope (halving
+    them does not: at the nominal edge the gust fails on settling time, not on the inputs)."""
     lim = lqr.plant.limits
     small = dataclasses.replace(lqr.plant, limits=dataclasses.replace(
-        lim, lower=0.5 * lim.lower, upper=0.5 * lim.upper, rate=0.5 * lim.rate))
+        lim, lower=0.25 * lim.lower, upper=0.25 * lim.upper, rate=0.25 * lim.rate))
     env = envelope(lqr, ("gust",), directions=("+y",), plant=small)
     nominal = gust_y.select("gust")[0]
     assert env.points[0].speed_U < nominal.speed_U / (1 + gust_y.tolerance)

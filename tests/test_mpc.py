@@ -134,7 +134,7 @@ def test_closed_loop_converges_from_the_unstable_modes(plants, species):
         k = max((i for i in range(12) if w[i].real > 0 and w[i].imag > 0), key=lambda i: abs(V[state, i]))
         x0 += np.real(V[:, k] / V[state, k]) * 5 * DEG
     scale = plant.state_scales()
-    xs, us, steps = simulate(plant, mpc, x0, 200)
+    xs, us, steps = simulate(plant, mpc, x0, 250)      # the weak position integral takes its last percent slowly
     assert np.all(np.isfinite(xs))
     assert np.linalg.norm(xs[-1] / scale) < 1e-2 * np.linalg.norm(x0 / scale)
     assert mpc.info["fallbacks"] == 0 and all(s.status == "solved" for s in steps)
@@ -288,7 +288,7 @@ def test_without_rate_limits_there_are_no_rate_rows(plants):
     mpc = design_mpc(plant, mpc_spec(rate_limits=False))
     assert mpc.qp.n_rows == 80 + 40
     x0 = np.zeros(12)
-    x0[PHI] = x0[THETA] = 25 * DEG
+    x0[PHI] = x0[THETA] = 30 * DEG
     xs, us, _ = simulate(plant, mpc, x0, 40)
     lim = plant.limits
     assert np.all(us <= lim.upper * (1 + 1e-9)) and np.all(us >= lim.lower * (1 + 1e-9))

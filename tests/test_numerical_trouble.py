@@ -252,10 +252,14 @@ def test_a_bryson_weight_out_of_range_is_refused_naming_key_value_and_range(key,
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
 
 
+#: the spec schema's default of each Bryson weight: its range is [1/WEIGHT_RANGE, WEIGHT_RANGE] × that
+NOMINAL_WEIGHTS = {"velocity": 0.1, "rate": 0.05, "position": 1.0, "input": 0.5}
+
+
 @pytest.mark.parametrize("key", ["velocity", "rate", "position", "input"])
 def test_bryson_weights_at_the_ends_of_their_range_design(plant, key, recwarn):
     for factor in (INPUT_WEIGHT_FLOOR if key == "input" else 1 / WEIGHT_RANGE, WEIGHT_RANGE):
-        spec = parse_spec({**LQR, "weights": {**LQR["weights"], key: LQR["weights"][key] * factor}}, "<spec>")
+        spec = parse_spec({**LQR, "weights": {**LQR["weights"], key: NOMINAL_WEIGHTS[key] * factor}}, "<spec>")
         assert design(plant, spec).stable
     assert not [w for w in recwarn if "Warning" in w.category.__name__ and "Deprecation" not in w.category.__name__]
 

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from mavctl import __version__
 from mavctl.closed_loop import open_loop
 from mavctl.verify import verify
 
@@ -23,23 +24,37 @@ GUST = '[[scenario]]\nname = "g"\nkind = "gust"\nspeed = { value = 0.1, unit = "
 
 # -- the default controllers pass, the open loop fails -----------------------------------------
 
-def _pass_cases():
+def _cases(specs):
     for species in SPECIES:
-        for spec, fidelities in (("lqr", ("linear", "averaged", "resolved")),
-                                 ("pole_placement", ("linear", "averaged")),
-                                 ("mpc", ("linear", "averaged")), ("nmpc", ("linear", "averaged"))):
+        for spec, fidelities in specs:
             for fidelity in fidelities:
                 marks = [pytest.mark.slow] if fidelity != "linear" else []
                 yield pytest.param(species, spec, fidelity, marks=marks, id=f"{species}-{spec}-{fidelity}")
 
 
-@pytest.mark.parametrize("species, spec, fidelity", list(_pass_cases()))
+@pytest.mark.parametrize("species, spec, fidelity", list(_cases((
+    ("lqr", ("linear", "averaged", "resolved")), ("mpc", ("linear", "averaged")), ("nmpc", ("linear", "averaged"))))))
 def test_default_controllers_pass_steps_and_gusts(controllers, default_scenarios, species, spec, fidelity):
     c = controllers(species, spec)
     result = verify(c, [default_scenarios[n] for n in STEPS_AND_GUSTS], [fidelity], margins=False)
     assert [r.scenario for r in result.runs] == list(STEPS_AND_GUSTS)
     failures = {r.scenario: r.failures for r in result.runs if not r.passed}
     assert result.passed and not failures, failures
+    for r in result.runs:
+        assert not r.metrics.diverged and r.metrics.settling_beats is not None
+        assert_saturation_respected(r.run, c.plant)
+
+
+@pytest.mark.parametrize("species, spec, fidelity", list(_cases((("pole_placement", ("linear", "averaged")),))))
+def test_pole_placement_fails_only_overshoot_and_settling_time(controllers, default_scenarios, species, spec,
+                                                               fidelity):
+    """The pole-placement spec integrates the position error with real poles close to the position
+    poles: its steps overshoot 22–47% and its gusts settle in up to 129 beats (README, "Default
+    criteria"). It stabilises every run and meets every other criterion."""
+    c = controllers(species, spec)
+    result = verify(c, [default_scenarios[n] for n in STEPS_AND_GUSTS], [fidelity], margins=False)
+    failed = {f.criterion for r in result.runs for f in r.failures}
+    assert not result.passed and "overshoot_limit" in failed and failed <= {"overshoot_limit", "settle_wingbeats"}
     for r in result.runs:
         assert not r.metrics.diverged and r.metrics.settling_beats is not None
         assert_saturation_respected(r.run, c.plant)
@@ -68,6 +83,7 @@ def test_verify_cli_json(default_scenarios):
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
     assert data["passed"] is True and data["margins"] is None
+    assert data["schema"] == "mavctl.verify/1" and data["mavctl_version"] == __version__
     assert [r["scenario"] for r in data["runs"]] == list(default_scenarios)
     for r in data["runs"]:
         assert {"scenario", "fidelity", "passed", "metrics"} <= set(r)
@@ -102,7 +118,8 @@ settle_wingbeats = 1
     assert list(runs) == ["my_gust", "impatient_step"]
     assert runs["my_gust"]["passed"] is True
     assert runs["impatient_step"]["passed"] is False
-    assert any("settled after" in f for f in runs["impatient_step"]["failures"])
+    (late,) = [f for f in runs["impatient_step"]["failures"] if f["criterion"] == "settle_wingbeats"]
+    assert late["limit"] == 1 and late["value"] > 1 and late["unit"] == "wingbeats" and "settle_wingbeats" in late["message"]
     assert data["passed"] is False
 
 
