@@ -99,6 +99,18 @@ class Criteria:
     input_excess: float = 1.0
     max_fallback_share: float = 0.05
 
+    def checked(self) -> dict[str, float]:
+        """The limits of the criteria that are checked (not None), by key, in :data:`CRITERIA_UNITS`."""
+        return {k: v for k, v in vars(self).items() if v is not None and k != "settle_tolerance"}
+
+
+#: the unit of each :class:`Criteria` field ("-": a fraction of the step, limit, rate limit or beats)
+CRITERIA_UNITS: dict[str, str] = {
+    "attitude_limit": "rad", "overshoot_limit": "-", "settle_wingbeats": "wingbeats", "settle_seconds": "s",
+    "settle_tolerance": "-", "max_final_error": "-", "max_final_position_error": "R", "max_peak_input": "-",
+    "max_rms_input": "-", "max_input_rate": "-", "max_saturation_fraction": "-", "input_excess": "-",
+    "max_fallback_share": "-"}
+
 
 #: the criteria that need the run to settle: not checked for a kind that does not settle by
 #: default (turbulence) unless its scenario's own ``criteria`` table gives them

@@ -82,6 +82,9 @@ class FidelityComparison:
 
 @dataclass(frozen=True)
 class Verification:
+    """What :func:`verify` found: every run's :class:`RunResult`, the averaged-vs-resolved
+    comparisons, the margins and the Monte Carlo campaign (None where not asked for)."""
+
     plant: str
     controller: str
     runs: list[RunResult]
@@ -96,13 +99,15 @@ class Verification:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON of ``mavctl verify`` (schema ``mavctl.verify/1``, see :mod:`mavctl._json`)."""
+        options = {"input_delay": self.options.input_delay, "sensor_noise": self.options.sensor_noise,
+                   "seed": self.options.seed, "units": {"sensor_noise": "-"}}
         return stamped("verify", {
-                "plant": self.plant, "controller": self.controller, "passed": self.passed,
-                "runs": [r.to_dict() for r in self.runs], "fidelity_comparison": [c.to_dict() for c in self.fidelity_comparison],
-                "margins": None if self.margins is None else self.margins.to_dict(),
-                "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
-                "options": {"input_delay": self.options.input_delay, "sensor_noise": self.options.sensor_noise,
-                            "seed": self.options.seed, "units": {"sensor_noise": "-"}}}, VERIFY_SCHEMA)
+            "plant": self.plant, "controller": self.controller, "passed": self.passed,
+            "runs": [r.to_dict() for r in self.runs],
+            "fidelity_comparison": [c.to_dict() for c in self.fidelity_comparison],
+            "margins": None if self.margins is None else self.margins.to_dict(),
+            "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
+            "options": options}, VERIFY_SCHEMA)
 
 
 def _run_all(controller: Controller, scenarios: Sequence[Scenario], fidelities: Sequence[str],

@@ -18,6 +18,7 @@ from mavctl import __version__
 from mavctl.closed_loop import SimulationOptions
 from mavctl.errors import ArgumentError, SpecFileError
 from mavctl.metrics import METRIC_UNITS, Failure, Metrics, compute_metrics, verdict
+from mavctl.scenario_kinds import CRITERIA_UNITS
 from mavctl.scenarios import Criteria, GustScenario, Scaled, parse_scenarios
 from mavctl.signals import INPUT_UNITS, STATE_UNITS, STATES
 from mavctl.verify import RunResult, Verification, check_timeseries_directory, verify, write_timeseries
@@ -143,6 +144,8 @@ def test_criteria_defaults_overrides_and_kinds_from_a_file():
     assert (t.settle_wingbeats, t.settle_seconds, t.max_final_error, t.max_final_position_error) == (None,) * 4
     assert t.overshoot_limit == 0.3 and t.max_rms_input == 0.25
     assert turb_settling.criteria.max_final_position_error == 0.5 and turb_settling.criteria.settle_wingbeats is None
+    assert set(CRITERIA_UNITS) == {f.name for f in dataclasses.fields(Criteria)}
+    assert "settle_wingbeats" not in turb.criteria.checked() and turb.criteria.checked()["max_rms_input"] == 0.25
 
 
 @pytest.mark.parametrize("key, value, needle", [

@@ -38,11 +38,31 @@ def test_default_controllers_pass_steps_and_gusts(controllers, default_scenarios
     c = controllers(species, spec)
     result = verify(c, [default_scenarios[n] for n in STEPS_AND_GUSTS], [fidelity], margins=False)
     assert [r.scenario for r in result.runs] == list(STEPS_AND_GUSTS)
-    failures = {r.scenario: r.failures for r in result.runs if not r.passed}
-    assert result.passed and not failures, failures
+    failures = {r.scenario: {f.criterion for f in r.failures} for r in result.runs if not r.passed}
+    if (species, fidelity) == ("hawkmoth", "resolved"):
+        # averaging fails for the hawkmoth's lateral axis (README, "Averaging validity"): the gain designed
+        # on the averaged model overshoots the sideways step by 30% there (the Floquet design: below)
+        assert failures == {"step_y": {"overshoot_limit"}}, failures
+    else:
+        assert result.passed and not failures, failures
     for r in result.runs:
         assert not r.metrics.diverged and r.metrics.settling_beats is not None
         assert_saturation_respected(r.run, c.plant)
+
+
+@pytest.mark.slow
+def test_the_floquet_design_meets_the_hawkmoths_resolved_sideways_step(default_scenarios):
+    """Where averaging fails, designing on the once-per-wingbeat Floquet plant keeps the overshoot
+    of the sideways step within overshoot_limit at the resolved fidelity."""
+    import dataclasses
+
+    from mavctl.controllers import design_for
+    from mavctl.controllers.spec import load_spec
+
+    c = design_for("hawkmoth", dataclasses.replace(load_spec("lqr"), design_model="floquet"))
+    (r,) = verify(c, [default_scenarios["step_y"]], ["resolved"], margins=False).runs
+    assert r.passed, r.failures
+    assert r.metrics.overshoot < default_scenarios["step_y"].criteria.overshoot_limit
 
 
 @pytest.mark.parametrize("species, spec, fidelity", list(_cases((("pole_placement", ("linear", "averaged")),))))
@@ -119,7 +139,8 @@ settle_wingbeats = 1
     assert runs["my_gust"]["passed"] is True
     assert runs["impatient_step"]["passed"] is False
     (late,) = [f for f in runs["impatient_step"]["failures"] if f["criterion"] == "settle_wingbeats"]
-    assert late["limit"] == 1 and late["value"] > 1 and late["unit"] == "wingbeats" and "settle_wingbeats" in late["message"]
+    assert late["limit"] == 1 and late["value"] > 1 and late["unit"] == "wingbeats"
+    assert "settle_wingbeats" in late["message"]
     assert data["passed"] is False
 
 
