@@ -337,7 +337,8 @@ def test_bundled_specs_load(name):
     assert s.type == name and s.name == name
     assert s.discrete and s.sample_wingbeats == 1 and s.integral_action
     assert s.path.endswith(f"{name}.toml")
-    assert s.weights.attitude == pytest.approx(math.radians(10))
+    # the LQR family allows 15° (README, "Default criteria"); pole placement has the schema's 10°
+    assert s.weights.attitude == pytest.approx(math.radians(10 if name == "pole_placement" else 15))
     if name == "pole_placement":
         assert s.poles.placement == "specification"
         assert s.axis("lateral").damping_ratio == 0.7
