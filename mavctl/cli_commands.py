@@ -158,12 +158,14 @@ def _implementation(args: argparse.Namespace) -> str | None:
 def cmd_verify(args: argparse.Namespace) -> int:
     from .closed_loop import SimulationOptions
     from .controllers import design_for
-    from .verify import verify
+    from .verify import check_timeseries_directory, verify, write_timeseries
 
     fidelities = parse_fidelities(args.fidelity)
     scenarios = _select_scenarios(args.scenarios, args.scenario)
     check_scheduler(args.scheduler)
     export_dir = _implementation(args)
+    if args.timeseries is not None:
+        check_timeseries_directory(args.timeseries)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
     controller = law = design_for(args.plant, args.spec)
     if export_dir is not None:
@@ -179,6 +181,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
         differences = compare(controller, law, scenarios, fidelities, options)
     agree = differences is None or all(d.agrees for d in differences)
+    if args.timeseries is not None:
+        write_timeseries(result, args.timeseries)
     if args.json:
         data = result.to_dict()
         data["implementation"] = "python" if export_dir is None else "c"
@@ -215,6 +219,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 def output_files(args: argparse.Namespace) -> list[Path]:
     """The files a command writes (for the supervisor's cleanup); cheap, no file is read."""
     try:
+        if args.command == "verify" and args.timeseries:   # its temporaries are .<name>.npz.<pid>.tmp
+            return [Path(args.timeseries) / "timeseries.npz"]
         return [path for _plant, path in report_targets(args.plant, args.all, args.output)] \
             if args.command == "report" else []
     except MavctlError:

@@ -140,6 +140,9 @@ def _add_verify(sub) -> None:
                    help="with --controller-impl c DIR: also step the Python law beside the C one on the same "
                         "states and report the largest input difference per run (a difference beyond the "
                         "tolerance fails)")
+    p.add_argument("--timeseries", default=None, metavar="DIR",
+                   help="write each run's time series to DIR (created if missing) as <scenario>__<fidelity>.npz: "
+                        "t, beats, x, x_mean, u, u_command, wind, reference, saturated, names and units")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_verify)
 

@@ -112,7 +112,7 @@ def test_a_run_whose_state_becomes_non_finite_is_diverged_with_the_reason(plant)
     run = simulate(_Broken(plant), InitialScenario(name="rest", beats=20, state="u", amplitude=Scaled(0.0)))
     assert run.diverged and run.divergence.startswith("at beat 3:") and "not finite" in run.divergence
     v = verdict(compute_metrics(run, plant), run)
-    assert not v.passed and any("diverged (at beat 3:" in f for f in v.failures)
+    assert not v.passed and any("diverged (at beat 3:" in f for f in v.messages)
 
 
 def test_a_run_that_leaves_the_state_bound_is_diverged(laws, plant):
@@ -121,7 +121,7 @@ def test_a_run_that_leaves_the_state_bound_is_diverged(laws, plant):
     run = simulate(laws["lqr"], sc)                  # refused at beat 0: the controller never runs
     assert run.diverged and run.samples == 0 and "beyond" in run.divergence
     v = verdict(compute_metrics(run, plant), run)
-    assert not v.passed and "beyond" in v.failures[0]
+    assert not v.passed and "beyond" in v.failures[0].message
 
 
 # -- fallbacks ------------------------------------------------------------------------------------
@@ -152,13 +152,13 @@ def test_a_linear_law_has_no_fallbacks(laws):
 def test_a_run_above_max_fallback_share_fails_naming_the_criterion(infeasible_run, plant):
     run, _ = infeasible_run
     m = compute_metrics(run, plant)
-    failures = verdict(m, run).failures
+    failures = verdict(m, run).messages
     assert any("max_fallback_share 5.0%" in f and "relaxed (primal infeasible)" in f for f in failures)
     # overridden per scenario: the same run under a looser limit has no fallback failure
     from dataclasses import replace
     loose = replace(run, scenario=replace(run.scenario, criteria=replace(run.scenario.criteria,
                                                                          max_fallback_share=1.0)))
-    assert not any("max_fallback_share" in f for f in verdict(m, loose).failures)
+    assert not any("max_fallback_share" in f for f in verdict(m, loose).messages)
 
 
 def test_verify_shows_the_fallbacks_in_text_and_json(infeasible_run, plant):
@@ -252,10 +252,14 @@ def test_a_bryson_weight_out_of_range_is_refused_naming_key_value_and_range(key,
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
 
 
+#: the spec schema's default of each Bryson weight: its range is [1/WEIGHT_RANGE, WEIGHT_RANGE] × that
+NOMINAL_WEIGHTS = {"velocity": 0.1, "rate": 0.05, "position": 1.0, "input": 0.5}
+
+
 @pytest.mark.parametrize("key", ["velocity", "rate", "position", "input"])
 def test_bryson_weights_at_the_ends_of_their_range_design(plant, key, recwarn):
     for factor in (INPUT_WEIGHT_FLOOR if key == "input" else 1 / WEIGHT_RANGE, WEIGHT_RANGE):
-        spec = parse_spec({**LQR, "weights": {**LQR["weights"], key: LQR["weights"][key] * factor}}, "<spec>")
+        spec = parse_spec({**LQR, "weights": {**LQR["weights"], key: NOMINAL_WEIGHTS[key] * factor}}, "<spec>")
         assert design(plant, spec).stable
     assert not [w for w in recwarn if "Warning" in w.category.__name__ and "Deprecation" not in w.category.__name__]
 
