@@ -9,7 +9,7 @@ from .errors import ArgumentError
 #: world z up.
 STATES: tuple[str, ...] = ("u", "v", "w", "p", "q", "r", "phi_b", "theta_b", "psi_b", "x", "y", "z")
 
-#: The unit of each state (SI).
+#: SI unit of each state (perturbations from the hover trim).
 STATE_UNITS: dict[str, str] = {**dict.fromkeys(("u", "v", "w"), "m/s"), **dict.fromkeys(("p", "q", "r"), "rad/s"),
                                **dict.fromkeys(("phi_b", "theta_b", "psi_b"), "rad"), **dict.fromkeys("xyz", "m")}
 
@@ -17,10 +17,6 @@ STATE_UNITS: dict[str, str] = {**dict.fromkeys(("u", "v", "w"), "m/s"), **dict.f
 LONGITUDINAL: tuple[str, ...] = ("u", "w", "q", "theta_b")
 LATERAL: tuple[str, ...] = ("v", "p", "r", "phi_b")
 SUBSYSTEMS: dict[str, tuple[str, ...]] = {"longitudinal": LONGITUDINAL, "lateral": LATERAL}
-
-#: SI unit of each state (perturbations from the hover trim).
-STATE_UNITS: dict[str, str] = {**dict.fromkeys(("u", "v", "w"), "m/s"), **dict.fromkeys(("p", "q", "r"), "rad/s"),
-                               **dict.fromkeys(("phi_b", "theta_b", "psi_b"), "rad"), **dict.fromkeys(("x", "y", "z"), "m")}
 
 #: Index of each state in :data:`STATES`.
 STATE_INDEX: dict[str, int] = {s: i for i, s in enumerate(STATES)}
