@@ -164,6 +164,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     targets = report_targets(args.plant, args.all, args.output)
     fidelities = parse_fidelities(args.fidelity)
+    check_scheduler(args.scheduler)
+    if args.scenarios is not None:
+        from .scenarios import load_scenarios
+
+        load_scenarios(args.scenarios)  # a bad scenario file is refused before any compute
+    from .provenance import cli_command_line
     from .report import write_report  # after the checks: it imports matplotlib and the whole pipeline
 
     progress = sys.stderr.isatty() and not args.quiet
@@ -173,7 +179,10 @@ def cmd_report(args: argparse.Namespace) -> int:
         if progress:
             sys.stderr.write(f"mavctl report: {plant} ...\n")
         write_report(plant, specs=args.controller, path=path if args.output is not None else None,
-                     fidelities=fidelities, monte_carlo_samples=args.monte_carlo, progress=progress)
+                     fidelities=fidelities, scenarios=args.scenarios, monte_carlo_samples=args.monte_carlo,
+                     progress=progress, workers=args.workers, envelope=args.envelope,
+                     performance_samples=args.performance_samples, scheduler=args.scheduler,
+                     command_line=cli_command_line(sys.argv))
         note = f"; created {path.parent}/" if created else ""
         print(f"{path}  ({time.perf_counter() - start:.1f} s{note})")
     return 0

@@ -156,7 +156,22 @@ def _add_report(sub) -> None:
     p.add_argument("--fidelity", default="all", metavar="LIST",
                    help="comma-separated fidelities: linear, averaged, resolved, or all (default)")
     p.add_argument("--monte-carlo", type=integer(0, MAX_SAMPLES), default=200, metavar="N",
-                   help=f"Monte Carlo samples per controller, 0 … {MAX_SAMPLES} (default 200; 0: none)")
+                   help=f"eigenvalue Monte Carlo samples per controller, 0 … {MAX_SAMPLES} (default 200; 0: none)")
+    p.add_argument("--scenarios", default=None, metavar="FILE",
+                   help="scenario TOML file (default: the scenarios shipped with mavctl); its SHA-256 goes into "
+                        "the report's provenance")
+    p.add_argument("--envelope", action=argparse.BooleanOptionalAction, default=True,
+                   help="each controller's gust-tolerance envelope at the linear fidelity, 1-cosine gusts along "
+                        "±x, ±y, ±z over 5-100 wingbeats (default: on; the report's slowest part)")
+    p.add_argument("--performance-samples", type=integer(0, MAX_SAMPLES), default=20, metavar="N",
+                   help=f"samples of the Monte Carlo on performance per controller, 0 … {MAX_SAMPLES} "
+                        "(default 20; 0: off)")
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=None,
+                   help=f"worker processes of the Monte Carlo campaigns and the envelope, 1 … {MAX_WORKERS} "
+                        "(default: all cores for the Monte Carlo, 1 for the envelope)")
+    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
+                   help="run the campaigns and the envelope on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, "
+                        "connected to and checked before any compute (must be trusted)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=commands.cmd_report)
 

@@ -1,27 +1,48 @@
 """The evidence a design report shows, gathered with the library's own functions (no plotting).
 
-:func:`gather` runs the analysis (closed forms and blade element), the trim and plant, each
-controller's design and its verification at the requested fidelities (margins, Monte Carlo);
-:mod:`mavctl.report` lays the result out on pages.
+:func:`gather` runs the analysis (closed forms and blade element), the trim and plant, and for
+each controller its design, its verification at the requested fidelities (margins, eigenvalue
+Monte Carlo), the time its ``step`` takes, its frequency-domain evidence
+(:func:`mavctl.frequency.frequency_evidence`), its gust-tolerance envelope at the linear fidelity
+(:func:`mavctl.envelope.envelope`, families ``gust_curve`` — whose 20-beat points are the
+``gust`` family) and the Monte Carlo on performance; plus the provenance of it all
+(:mod:`mavctl.provenance`).  :mod:`mavctl.report` lays the result out on pages.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
-from typing import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from .analysis import Analysis, analyze
-from .closed_loop import SimulationOptions
+from .closed_loop import SimulationOptions, simulate
 from .controllers import Controller, bundled_specs, design_for, load_spec
+from .envelope import Envelope, EnvelopePoint
+from .envelope import envelope as gust_envelope
 from .errors import ArgumentError, MavctlError
 from .floquet import FloquetAnalysis, floquet_analysis
+from .frequency import FrequencyEvidence, frequency_evidence
 from .plant import Plant, build_plant
-from .scenarios import Scenario, load_scenarios
+from .provenance import Provenance, provenance
+from .scenarios import (DEFAULT_SCENARIOS, GustScenario, PositionStepScenario, Scenario, TurbulenceScenario,
+                        load_scenarios)
 from .signals import FIDELITIES
 from .verify import Verification, verify
 from .vehicle import Vehicle, load_vehicle
+
+#: the envelope families a report computes, at this fidelity
+ENVELOPE_FAMILIES: tuple[str, ...] = ("gust_curve",)
+ENVELOPE_FIDELITY = "linear"
+#: the gust duration of the envelope's headline number [wingbeats]
+ENVELOPE_DURATION = 20.0
+#: the fidelities the Monte Carlo on performance runs, of those the report runs
+PERFORMANCE_FIDELITIES: tuple[str, ...] = ("linear", "averaged")
 
 
 @dataclass(frozen=True)
@@ -32,16 +53,47 @@ class ControllerEvidence:
     controller : Controller | None — None when the design failed
     verification : Verification | None — None when the design failed
     error : str | None — why the design failed
+    step_time_us : median wall time of one ``step`` call [µs] (None: not measured)
+    step_time_scenario : the run it was measured on
+    frequency : FrequencyEvidence | None
+    envelope : Envelope | None — None when not computed (see ``envelope_note``)
+    envelope_note : why there is no envelope, or where its templates came from
+    performance : a ``PerformanceMonteCarlo`` of :mod:`mavctl.performance`, or None
+    performance_note : why there is none
     """
 
     spec: str
     controller: Controller | None
     verification: Verification | None
     error: str | None = None
+    step_time_us: float | None = None
+    step_time_scenario: str = ""
+    frequency: FrequencyEvidence | None = None
+    envelope: Envelope | None = None
+    envelope_note: str = ""
+    performance: Any = None
+    performance_note: str = ""
 
     @property
     def passed(self) -> bool:
         return self.verification is not None and self.verification.passed
+
+    @property
+    def name(self) -> str:
+        """The controller's name (the spec's), else the spec as given."""
+        return self.controller.name if self.controller is not None else self.spec
+
+    def envelope_points(self, duration: float | None = None) -> list[EnvelopePoint]:
+        """The envelope's gust points (all durations, or at ``duration`` [wingbeats])."""
+        if self.envelope is None:
+            return []
+        pts = self.envelope.select(ENVELOPE_FAMILIES[0], ENVELOPE_FIDELITY)
+        return [p for p in pts if duration is None or p.duration_beats == duration]
+
+    def worst_gust(self, duration: float = ENVELOPE_DURATION) -> EnvelopePoint | None:
+        """The worst-direction gust envelope point at ``duration`` [wingbeats] (None: none computed)."""
+        pts = self.envelope_points(duration)
+        return min(pts, key=lambda p: p.speed_U) if pts else None
 
 
 @dataclass(frozen=True)
@@ -55,8 +107,12 @@ class ReportData:
     plant : Plant — the analytical hover plant at trim
     controllers : list[ControllerEvidence]
     scenarios : list[Scenario]
-    fidelities : tuple[str] — of :data:`mavctl.signals.FIDELITIES`
+    fidelities : tuple[str] — of :data:`mavctl.signals.FIDELITIES`, those run
     floquet : FloquetAnalysis | None — the periodic hover's Floquet modes against the averaged ones
+    provenance : Provenance | None
+    scenarios_source : where the scenarios came from (a path, "the shipped default scenarios", …)
+    monte_carlo_samples, performance_samples : the campaign sizes asked for (0: off)
+    envelope_enabled : whether the envelope was asked for
     """
 
     vehicle: Vehicle
@@ -68,27 +124,138 @@ class ReportData:
     scenarios: list[Scenario]
     fidelities: tuple[str, ...]
     floquet: FloquetAnalysis | None = None
+    provenance: Provenance | None = None
+    scenarios_source: str = ""
+    monte_carlo_samples: int = 0
+    performance_samples: int = 0
+    envelope_enabled: bool = False
 
     @property
     def passed(self) -> bool:
         return all(c.passed for c in self.controllers)
 
 
+class _Timed:
+    """A control law whose ``step`` calls are timed (wall clock, ns); everything else delegated."""
+
+    def __init__(self, law: Controller):
+        self._law = law
+        self.times: list[int] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._law, name)
+
+    def step(self, x, reference=None):
+        t0 = time.perf_counter_ns()
+        u = self._law.step(x, reference)
+        self.times.append(time.perf_counter_ns() - t0)
+        return u
+
+    def reset(self) -> None:
+        self._law.reset()
+
+
+def step_time(controller: Controller, scenario: Scenario) -> float:
+    """Median wall time of ``controller.step`` over a linear-fidelity run of ``scenario`` [µs]."""
+    timed = _Timed(controller)
+    simulate(timed, scenario, "linear", plant=controller.plant)
+    return float(np.median(timed.times)) / 1e3 if timed.times else float("nan")
+
+
+def _timing_scenario(scenarios: Sequence[Scenario]) -> Scenario:
+    """The run a step time is measured on: the first position step, else the first scenario."""
+    return next((s for s in scenarios if isinstance(s, PositionStepScenario)), scenarios[0])
+
+
+def _envelope(c: Controller, scenarios: Sequence[Scenario], workers: int | None,
+              scheduler: str | None) -> tuple[Envelope | None, str]:
+    own = any(type(s) is GustScenario for s in scenarios)
+    try:
+        env = gust_envelope(c, ENVELOPE_FAMILIES, (ENVELOPE_FIDELITY,), workers=workers or 1, scheduler=scheduler,
+                       scenarios=scenarios if own else None)
+    except MavctlError as exc:
+        return None, f"envelope failed: {exc}"
+    return env, ("gust template: the report's first gust scenario" if own else
+                 "gust template: the shipped default gust (the report's scenarios have none)")
+
+
+def _performance(v: Vehicle, spec: str, samples: int, fidelities: Sequence[str], perturbation, seed: int,
+                 workers: int | None, scheduler: str | None) -> tuple[Any, str]:
+    if samples == 0:
+        return None, "Monte Carlo on performance: off (0 samples)."
+    try:
+        from .performance import performance_monte_carlo
+    except ImportError:
+        return None, "Monte Carlo on performance: not available in this mavctl build."
+    fids = tuple(f for f in PERFORMANCE_FIDELITIES if f in fidelities) or ("linear",)
+    try:
+        return performance_monte_carlo(v, spec, samples, fidelities=fids, perturbation=perturbation, seed=seed,
+                                       workers=workers, scheduler=scheduler), ""
+    except MavctlError as exc:
+        return None, f"Monte Carlo on performance failed: {exc}"
+
+
+@dataclass(frozen=True)
+class _Options:
+    fidelities: tuple[str, ...]
+    monte_carlo_samples: int
+    performance_samples: int
+    envelope: bool
+    workers: int | None
+    scheduler: str | None
+    perturbation: Any
+    seed: int
+    time_steps: bool
+
+
 def _controller_evidence(v: Vehicle, spec: str, plant: Plant, scenarios: Sequence[Scenario],
-                         fidelities: Sequence[str], monte_carlo_samples: int,
-                         workers: int | None) -> ControllerEvidence:
+                         o: _Options) -> ControllerEvidence:
     try:
         c = design_for(v, spec, plant=plant)
-        ver = verify(c, scenarios, tuple(fidelities), SimulationOptions(), margins=True,
-                     monte_carlo_samples=monte_carlo_samples, workers=workers)
-        return ControllerEvidence(str(spec), c, ver)
+        ver = verify(c, scenarios, o.fidelities, SimulationOptions(), margins=True,
+                     monte_carlo_samples=o.monte_carlo_samples, workers=o.workers, scheduler=o.scheduler)
     except MavctlError as exc:  # a design that fails is reported, not fatal
         return ControllerEvidence(str(spec), None, None, error=str(exc))
+    timing = _timing_scenario(scenarios)
+    try:
+        freq = frequency_evidence(c)
+    except (MavctlError, np.linalg.LinAlgError):
+        freq = None
+    env, note = _envelope(c, scenarios, o.workers, o.scheduler) if o.envelope else (None, "envelope: off")
+    perf, perf_note = _performance(v, spec, o.performance_samples, o.fidelities, o.perturbation, o.seed,
+                                   o.workers, o.scheduler)
+    return ControllerEvidence(str(spec), c, ver, step_time_us=step_time(c, timing) if o.time_steps else None,
+                              step_time_scenario=timing.name if o.time_steps else "",
+                              frequency=freq, envelope=env, envelope_note=note, performance=perf,
+                              performance_note=perf_note)
+
+
+def _scenario_input(scenarios) -> tuple[list[Scenario], str, tuple[str, str, Any]]:
+    """The scenarios, where they came from, and their provenance entry."""
+    if scenarios is None:
+        source = resources.files("mavctl.data").joinpath(DEFAULT_SCENARIOS)
+        return load_scenarios(), "the shipped default scenarios", ("scenarios", f"mavctl/data/{DEFAULT_SCENARIOS}",
+                                                                    source)
+    if isinstance(scenarios, (str, Path)):
+        return load_scenarios(scenarios), str(scenarios), ("scenarios", str(scenarios), Path(scenarios))
+    return list(scenarios), "given from Python", ("scenarios", "given as objects from Python", None)
+
+
+def _seeds(scenarios: Sequence[Scenario], o: _Options) -> dict[str, int]:
+    seeds = {"sensor noise": SimulationOptions().seed}
+    if o.monte_carlo_samples:
+        seeds["Monte Carlo (eigenvalues)"] = 0
+    if o.performance_samples:
+        seeds["Monte Carlo (performance)"] = o.seed
+    seeds.update({f"turbulence '{s.name}'": s.seed for s in scenarios if isinstance(s, TurbulenceScenario)})
+    return seeds
 
 
 def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelities: Sequence[str] = FIDELITIES,
-           scenarios: Sequence[Scenario] | None = None, monte_carlo_samples: int = 200, progress: bool = False,
-           workers: int | None = None) -> ReportData:
+           scenarios: Sequence[Scenario] | str | Path | None = None, monte_carlo_samples: int = 200,
+           progress: bool = False, workers: int | None = None, *, envelope: bool = True,
+           performance_samples: int = 20, scheduler: str | None = None, perturbation: str | Path | None = None,
+           seed: int = 0, command_line: str | None = None, time_steps: bool = True) -> ReportData:
     """Compute everything a report shows (no plotting).
 
     Parameters are those of :func:`mavctl.report.write_report`; ``progress`` shows a bar on stderr.
@@ -97,9 +264,18 @@ def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelitie
     specs = list(specs) if specs else bundled_specs()
     if not specs:
         raise ArgumentError("no controller specs to report on (none bundled, none given)")
-    for s in specs:
-        load_spec(s)  # validate every spec before any work is done
-    scenarios = load_scenarios() if scenarios is None else list(scenarios)
+    loaded = [load_spec(s) for s in specs]  # validate every spec before any work is done
+    scenarios, source, scenario_file = _scenario_input(scenarios)
+    if not scenarios:
+        raise ArgumentError("no scenarios to report on")
+    o = _Options(tuple(fidelities), monte_carlo_samples, performance_samples, envelope, workers, scheduler,
+                 perturbation, seed, time_steps)
+    inputs = [("vehicle", v.path or v.name, Path(v.path) if v.path and Path(v.path).is_file() else None)]
+    inputs += [("spec", str(s.path), Path(s.path) if s.path else None) for s in loaded]
+    inputs.append(scenario_file)
+    if perturbation is not None:
+        inputs.append(("perturbation", str(perturbation), Path(perturbation)))
+    prov = provenance(inputs, _seeds(scenarios, o), command_line)
     bar = tqdm(total=1 + len(specs), desc=f"report {v.name}", unit="step") if progress else None
     plant = build_plant(v)
     plant.require_stabilizable()  # refuse before the analyses and designs, naming the modes
@@ -113,10 +289,12 @@ def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelitie
     for s in specs:
         if bar:
             bar.set_postfix_str(str(s))
-        evidence.append(_controller_evidence(v, s, plant, scenarios, fidelities, monte_carlo_samples, workers))
+        evidence.append(_controller_evidence(v, s, plant, scenarios, o))
         if bar:
             bar.update(1)
     if bar:
         bar.close()
     return ReportData(vehicle=v, analytical=an, blade_element=be, blade_element_neglect=be0, plant=plant,
-                      controllers=evidence, scenarios=scenarios, fidelities=tuple(fidelities), floquet=floquet)
+                      controllers=evidence, scenarios=scenarios, fidelities=tuple(fidelities), floquet=floquet,
+                      provenance=prov, scenarios_source=source, monte_carlo_samples=monte_carlo_samples,
+                      performance_samples=performance_samples, envelope_enabled=envelope)

@@ -2,17 +2,21 @@
 
 :func:`write_report` gathers everything with the library's own functions
 (:func:`mavctl.evidence.gather`: analysis by closed forms and blade element, trim, plant,
-each controller's design, verification at the three fidelities, margins and Monte Carlo)
-and lays it out with matplotlib on A4 pages (:mod:`mavctl.report_pages`,
-:mod:`mavctl.report_controller_pages`): titled, axes labelled with units, page numbers,
-and a first page with the verdict.
+each controller's design, verification, margins, Monte Carlo, frequency-domain evidence,
+gust-tolerance envelope, step timing, Monte Carlo on performance, provenance) and lays it out
+with matplotlib on A4 pages: the vehicle-level pages (:mod:`mavctl.report_pages`), the
+scenarios (:mod:`mavctl.report_scenario_pages`), the comparison of the controllers
+(:mod:`mavctl.report_comparison_pages`), each controller's section
+(:mod:`mavctl.report_controller_pages`), with the provenance block on the first page — titled by section,
+axes labelled with units, page numbers, and a first page with the verdict.
 
 The output path is checked before any compute; the file is written atomically
 (:func:`mavctl._output.write_atomically`: a temporary file beside the target with the
 user's umask, then renamed), so a failed or interrupted run leaves nothing half-written.
 The default path ``reports/<plant>.pdf`` comes from the PLANT argument (a bundled name or
 the file's stem), never from the file's content.  The PDF carries no creation date, so
-the same inputs give the same numbers and the same file content.
+the same inputs give the same numbers and the same file content (but for the measured
+step times and the command line).
 """
 
 from __future__ import annotations
@@ -26,11 +30,23 @@ from matplotlib.backends.backend_pdf import PdfPages
 from ._output import report_path, write_atomically
 from ._output import default_report_path as default_path  # noqa: F401 - the public name here
 from .evidence import ControllerEvidence, ReportData, gather  # noqa: F401 - the report's data, re-exported
+from .report_comparison_pages import comparison_page
 from .report_controller_pages import controller_pages
+from .report_layout import footer
 from .report_pages import PAGES
+from .report_scenario_pages import scenarios_page
 from .scenarios import Scenario
 from .signals import FIDELITIES
 from .vehicle import Vehicle, load_vehicle
+
+
+def figures(plt, d: ReportData) -> list:
+    """Every page of the report, in order, as matplotlib figures (not yet numbered)."""
+    figs = [make(plt, d) for make in PAGES]
+    figs += [scenarios_page(plt, d), comparison_page(plt, d)]
+    for c in d.controllers:
+        figs += controller_pages(plt, d, c)
+    return figs
 
 
 def render(d: ReportData, path: Path) -> int:
@@ -41,23 +57,23 @@ def render(d: ReportData, path: Path) -> int:
 
     with matplotlib.rc_context({"pdf.fonttype": 42, "font.size": 9, "axes.titlesize": 10,
                                 "svg.hashsalt": "mavctl", "path.simplify": True}):
-        figs = [make(plt, d) for make in PAGES]
-        for c in d.controllers:
-            figs += controller_pages(plt, d, c)
+        figs = figures(plt, d)
         total = len(figs)
         with PdfPages(path, metadata={"Title": f"mavctl design report: {d.vehicle.name}", "Creator": "mavctl",
                                       "Producer": "mavctl", "CreationDate": None, "ModDate": None}) as pdf:
             for i, fig in enumerate(figs, 1):
-                fig.text(0.5, 0.015, f"{d.vehicle.name} — page {i} of {total}", ha="center", fontsize=8,
-                         color="0.3")
+                footer(fig, f"{d.vehicle.name} — page {i} of {total}")
                 pdf.savefig(fig)
                 plt.close(fig)
     return total
 
 
 def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, path: str | Path | None = None,
-                 fidelities: Sequence[str] = FIDELITIES, scenarios: Sequence[Scenario] | None = None,
-                 monte_carlo_samples: int = 200, progress: bool = False, workers: int | None = None) -> Path:
+                 fidelities: Sequence[str] = FIDELITIES, scenarios: Sequence[Scenario] | str | Path | None = None,
+                 monte_carlo_samples: int = 200, progress: bool = False, workers: int | None = None, *,
+                 envelope: bool = True, performance_samples: int = 20, scheduler: str | None = None,
+                 perturbation: str | Path | None = None, seed: int = 0, command_line: str | None = None,
+                 time_steps: bool = True) -> Path:
     """Compute the evidence and write the PDF atomically; returns its path.
 
     Parameters
@@ -66,11 +82,25 @@ def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, pat
     specs : controller specs (names or paths); default every bundled spec
     path : output file, whose directory must exist; default ``reports/<plant>.pdf``
         (:func:`default_path`; ``reports/`` is created when missing)
-    fidelities, scenarios : as :func:`mavctl.verify.verify`
-    monte_carlo_samples : per controller (0: none)
+    fidelities : as :func:`mavctl.verify.verify`
+    scenarios : a list of scenarios, or a scenario file's path (hashed in the provenance); default the
+        shipped scenarios
+    monte_carlo_samples : eigenvalue Monte Carlo samples per controller (0: none)
+    envelope : compute each controller's gust-tolerance envelope (linear fidelity, 1-cosine gusts along
+        ±x, ±y, ±z over 5–100 wingbeats)
+    performance_samples : samples of the Monte Carlo on performance per controller (0: none)
+    workers, scheduler : local processes or a Dask scheduler address for the campaigns and the envelope
+        (workers None: all cores for the Monte Carlo, one process for the envelope)
+    perturbation : the TOML table of the performance Monte Carlo's distributions (default its own)
+    seed : of the performance Monte Carlo
+    command_line : the command as run, for the provenance (None: "python API")
+    time_steps : measure the median time of a controller step (the only number that differs between
+        runs of the same inputs; off: the report's text is reproducible exactly)
     """
     out = report_path(vehicle, path)
     v = load_vehicle(vehicle)
-    data = gather(v, specs, fidelities, scenarios, monte_carlo_samples, progress, workers)
+    data = gather(v, specs, fidelities, scenarios, monte_carlo_samples, progress, workers, envelope=envelope,
+                  performance_samples=performance_samples, scheduler=scheduler, perturbation=perturbation,
+                  seed=seed, command_line=command_line, time_steps=time_steps)
     write_atomically(out, lambda tmp: render(data, tmp), create_parent=path is None)
     return out

@@ -19,43 +19,11 @@ from .evidence import ReportData
 from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed_count
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
+from .report_comparison_pages import provenance_block
+from .report_layout import A4, page, table, wrap  # noqa: F401 - shared with the other page modules
 from .signals import MODE_NAMES, STATES
 
-A4 = (8.27, 11.69)  # [in]
-
-
 # -- layout helpers ---------------------------------------------------------------------------
-
-def wrap(text: str, width: int = 105) -> str:
-    """Each line of ``text`` filled to ``width`` characters."""
-    return "\n".join(textwrap.fill(line, width) for line in text.split("\n"))
-
-
-def page(plt, title: str, subtitle: str = ""):
-    """A new A4 figure with a bold title and an optional grey subtitle."""
-    fig = plt.figure(figsize=A4)
-    fig.text(0.07, 0.965, title, fontsize=15, weight="bold", va="top")
-    if subtitle:
-        fig.text(0.07, 0.94, wrap(subtitle, 115), fontsize=8.5, va="top", color="0.3")
-    return fig
-
-
-def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col_widths=None, title: str = ""):
-    """A table filling ``ax`` (axes hidden), header row shaded."""
-    ax.axis("off")
-    if title:
-        ax.set_title(title, fontsize=10, loc="left", weight="bold")
-    t = ax.table(cellText=rows, colLabels=header, loc="upper left", cellLoc="center", colLoc="center",
-                 colWidths=col_widths)
-    t.auto_set_font_size(False)
-    t.set_fontsize(fontsize)
-    t.scale(1.0, 1.25)
-    for (r, _c), cell in t.get_celld().items():
-        cell.set_linewidth(0.3)
-        if r == 0:
-            cell.set_facecolor("0.9")
-    return t
-
 
 def finish_pole_axes(ax, title: str) -> None:
     """The axes of a pole map per wingbeat: the imaginary axis, labels, ``title``, grid and legend."""
@@ -112,9 +80,22 @@ def _facts(d: ReportData) -> list[str]:
         if t.trim_variable == "stroke_amplitude" else f"Hover trim: {t.trim_variable} = {t.value:.3f} Hz",
         f"Mean lift / weight at the paper's kinematics: {t.lift_over_weight_untrimmed:.3f}",
         *_averaging_facts(d),
-        f"Scenarios: {len(d.scenarios)} × fidelities {', '.join(d.fidelities)}; criteria: attitude within ±30°, "
-        "settled within the stated wingbeats, inputs rarely saturated.",
+        f"Scenarios: {len(d.scenarios)} (page “Scenarios”) × fidelities {', '.join(d.fidelities)}; criteria: "
+        + _criteria_text(d),
     ]
+
+
+def _criteria_text(d: ReportData) -> str:
+    """The pass/fail criteria of the scenarios run, each with its range of values."""
+    def span(values, fmt) -> str:
+        vals = sorted(set(values))
+        return fmt(vals[0]) if len(vals) == 1 else f"{fmt(vals[0])} – {fmt(vals[-1])}"
+    cs = [s.criteria for s in d.scenarios]
+    settle = [c.settle_wingbeats for c in cs if c.settle_wingbeats is not None]
+    return (f"|φ_b|, |θ_b| ≤ {span([math.degrees(c.attitude_limit) for c in cs], lambda x: f'{x:.3g}°')}; "
+            + (f"settled within {span(settle, lambda x: f'{x:.3g}')} wingbeats of the onset; " if settle else "")
+            + f"inputs saturated in ≤ {span([c.max_saturation_fraction for c in cs], lambda x: f'{x:.0%}')} "
+            "of the beats.")
 
 
 def _averaging_facts(d: ReportData) -> list[str]:
@@ -152,13 +133,18 @@ def summary_page(plt, d: ReportData):
                "and a quasi-steady blade-element model")
     fig.text(0.07, 0.90, f"Verdict: {'PASS' if d.passed else 'FAIL'}", fontsize=22, weight="bold",
              color="tab:green" if d.passed else "tab:red", va="top")
-    body = "\n".join(textwrap.fill(x, 95, subsequent_indent="   ") for x in _controller_lines(d))
-    fig.text(0.07, 0.85, body, fontsize=9, va="top", family="DejaVu Sans")
-    fig.text(0.07, 0.62, "\n".join(textwrap.fill(x, 100) for x in _facts(d)), fontsize=9, va="top")
-    ax = fig.add_axes([0.07, 0.08, 0.86, 0.38])
+    body = "\n".join(textwrap.fill(x, 110, subsequent_indent="   ") for x in _controller_lines(d))
+    facts = "\n".join(textwrap.fill(x, 110) for x in _facts(d))
+    fig.text(0.07, 0.85, body + "\n\n" + facts, fontsize=8.5, va="top", family="DejaVu Sans")
+    lines = body.count("\n") + facts.count("\n") + 3
+    rows = _pass_rows(d)
+    top = 0.85 - 0.0145 * lines - 0.04
+    height = 0.024 * (len(rows) + 1)
     header = ["controller"] + list(d.fidelities) + ["disk margin", "MC stable"]
-    table(ax, _pass_rows(d), header, fontsize=9,
+    table(fig.add_axes([0.07, top - height, 0.86, height]), rows, header, fontsize=8.5,
           title="Closed-loop runs passed (scenario × fidelity), margins, Monte Carlo")
+    if d.provenance is not None:
+        provenance_block(fig, d.provenance, min(top - height - 0.06, 0.42))
     return fig
 
 
@@ -249,10 +235,10 @@ def derivatives_page(plt, d: ReportData):
     extras = d.blade_element.blade_element
     bt = extras.base_translation if extras is not None else None
     if bt:
-        fig.text(0.07, 0.51, f"Wing-base translation adds {bt.M_q_change_vs_closed_form:+.4f} to M_q⁺ "
-                              f"(paper's eq. 34 estimate {bt.M_q_change_eq34:+.4f}) and "
-                              f"{bt.L_p_change_vs_closed_form:+.4f} to L_p⁺ (eq. 35: {bt.L_p_change_eq35:+.4f}).",
-                 fontsize=9)
+        fig.text(0.07, 0.51, wrap(f"Wing-base translation adds {bt.M_q_change_vs_closed_form:+.4f} to M_q⁺ "
+                                  f"(paper's eq. 34 estimate {bt.M_q_change_eq34:+.4f}) and "
+                                  f"{bt.L_p_change_vs_closed_form:+.4f} to L_p⁺ (eq. 35: {bt.L_p_change_eq35:+.4f}).",
+                                  110), fontsize=9)
     return fig
 
 

@@ -1,0 +1,153 @@
+"""The report's comparison pages: the controllers side by side (gust-tolerance envelope curve and
+table, step response, input use, margins, Monte Carlo, solve time), the Monte Carlo on
+performance of each controller, and the provenance block."""
+
+from __future__ import annotations
+
+import math
+
+from .envelope import DURATIONS
+from .evidence import ENVELOPE_DURATION, ENVELOPE_FIDELITY, ControllerEvidence, ReportData
+from .formatting import fmt_number
+from .report_layout import CONTENT_TOP, page, table, wrap
+from .scenario_kinds import PositionStepScenario
+
+_MAX_ROWS = 44
+
+
+def _step_scenario(d: ReportData) -> str | None:
+    names = [s.name for s in d.scenarios]
+    if "step_x" in names:
+        return "step_x"
+    return next((s.name for s in d.scenarios if isinstance(s, PositionStepScenario)), None)
+
+
+def _step_fidelity(d: ReportData) -> str:
+    return "linear" if "linear" in d.fidelities else d.fidelities[0]
+
+
+def _envelope_cell(c: ControllerEvidence, v) -> str:
+    p = c.worst_gust()
+    if p is None:
+        return "–"
+    return f"{fmt_number(p.speed_U, 3)} U = {fmt_number(p.speed_m_per_s, 3)} m/s ({p.direction})"
+
+
+def comparison_rows(d: ReportData) -> list[list[str]]:
+    step, fid = _step_scenario(d), _step_fidelity(d)
+    rows = []
+    for c in d.controllers:
+        if c.verification is None:
+            rows.append([c.name, "design failed"] + ["–"] * 8)
+            continue
+        ver = c.verification
+        r = next((x for x in ver.runs if x.scenario == step and x.fidelity == fid), None)
+        m = r.metrics if r else None
+        over = "–" if m is None or m.overshoot is None else f"{fmt_number(100 * m.overshoot, 3)}%"
+        settle = "–" if m is None or m.settling_beats is None else \
+            f"{fmt_number(m.settling_beats, 3)} ({fmt_number(m.settling_time * 1e3, 3)} ms)"
+        peak = max((x.metrics.peak_input for x in ver.runs if math.isfinite(x.metrics.peak_input)), default=math.nan)
+        perf = getattr(c.performance, "pass_fraction", None)
+        rows.append([c.name, _envelope_cell(c, d.vehicle), over, settle, f"{fmt_number(100 * peak, 3)}%",
+                     fmt_number(ver.margins.disk_margin, 3) if ver.margins else "–",
+                     f"{ver.monte_carlo.fraction_stable:.1%}" if ver.monte_carlo else "–",
+                     "–" if perf is None else f"{perf:.1%}", fmt_number(c.step_time_us, 3)])
+    return rows
+
+
+def _envelope_curves(ax, d: ReportData) -> bool:
+    drawn = False
+    for k, c in enumerate(d.controllers):
+        pts = c.envelope_points()
+        if not pts:
+            continue
+        durations = sorted({p.duration_beats for p in pts})
+        worst = [min(p.speed_U for p in pts if p.duration_beats == t) for t in durations]
+        ax.semilogx(durations, worst, "o-", color=f"C{k}", label=c.name, lw=1.3, ms=4)
+        drawn = True
+    U = d.vehicle.mean_flapping_speed
+    ax.set_xlabel("gust duration [wingbeats]")
+    ax.set_ylabel("largest survived peak gust [U]")
+    sec = ax.secondary_yaxis("right", functions=(lambda x: x * U, lambda y: y / U))
+    sec.set_ylabel("[m/s]")
+    ax.set_xticks(list(DURATIONS), [f"{t:g}" for t in DURATIONS])
+    ax.grid(True, lw=0.3, which="both")
+    ax.set_title(f"Gust-tolerance envelope, worst of ±x, ±y, ±z ({ENVELOPE_FIDELITY} fidelity, 1-cosine gusts)",
+                 fontsize=9)
+    if drawn:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "envelope not computed", ha="center", va="center", transform=ax.transAxes, color="0.5")
+    return drawn
+
+
+def comparison_page(plt, d: ReportData):
+    step, fid = _step_scenario(d), _step_fidelity(d)
+    notes = {c.envelope_note for c in d.controllers if c.envelope_note}
+    fig = page(plt, "Comparison of the controllers",
+               f"{d.vehicle.label or d.vehicle.name}; envelope: the largest peak of a 1-cosine gust whose run still "
+               "passes its scenario's criteria (bisection to 2%); " + "; ".join(sorted(notes)))
+    ax = fig.add_axes([0.12, 0.56, 0.74, 0.3])
+    _envelope_curves(ax, d)
+    rows = comparison_rows(d)
+    height = 0.026 * (len(rows) + 1) + 0.01
+    table(fig.add_axes([0.03, 0.47 - height, 0.94, height]), rows,
+          ["controller", f"worst gust, {ENVELOPE_DURATION:g} beats", f"{step or 'step'} overshoot",
+           "settle [beats]", "peak input", "disk margin", "MC stable", "MC perf. pass", "step [µs]"],
+          fontsize=7, title="Side by side")
+    text = (f"Step columns: {step or 'no position step'} at the {fid} fidelity (settling from the onset). Peak input: "
+            "the largest applied input ÷ its limit over every run. MC stable: share of the eigenvalue Monte Carlo's "
+            "samples stable; MC perf. pass: share of the performance Monte Carlo's samples passing every criterion. "
+            "Step: median wall time of one controller step on this machine.")
+    fig.text(0.05, 0.47 - height - 0.03, wrap(text, 120), fontsize=7.5, va="top")
+    return fig
+
+
+def _distribution_rows(perf) -> tuple[list[list[str]], int]:
+    rows = [[x.scenario, x.fidelity, x.metric, x.unit, fmt_number(x.median, 3), fmt_number(x.p5, 3),
+             fmt_number(x.p95, 3), fmt_number(x.worst, 3)] for x in perf.distributions]
+    return rows[:_MAX_ROWS], max(0, len(rows) - _MAX_ROWS)
+
+
+def performance_page(plt, d: ReportData, c: ControllerEvidence):
+    perf = c.performance
+    fig = page(plt, f"Controller '{c.name}': Monte Carlo on performance",
+               f"{perf.samples} perturbed vehicles (mass, inertia, morphology, kinematics; trim and plant rebuilt per "
+               f"sample), seed {perf.seed}; scenarios {', '.join(perf.scenarios)} at the "
+               f"{', '.join(perf.fidelities)} fidelit{'y' if len(perf.fidelities) == 1 else 'ies'}")
+    worst = perf.worst
+    params = ", ".join(f"{n} {fmt_number(v, 4)}" for n, v in worst.parameters) if worst else ""
+    text = f"Passing every criterion: {perf.pass_fraction:.1%} of the samples."
+    if worst is not None:
+        text += (f"  Worst sample #{worst.index} ({'passed' if worst.passed else 'failed'}): {params}."
+                 + (" Fails: " + "; ".join(str(f) for f in worst.failures) if worst.failures else ""))
+    fig.text(0.05, CONTENT_TOP, wrap(text, 125), fontsize=8, va="top")
+    rows, more = _distribution_rows(perf)
+    height = min(0.018 * (len(rows) + 1) + 0.01, CONTENT_TOP - 0.16)
+    table(fig.add_axes([0.03, CONTENT_TOP - 0.09 - height, 0.94, height]), rows,
+          ["scenario", "fidelity", "metric", "unit", "median", "5th pct", "95th pct", "worst"], fontsize=7,
+          row_scale=1.1)
+    if more:
+        fig.text(0.05, CONTENT_TOP - 0.1 - height, f"({more} more rows: see the JSON of the campaign)", fontsize=7,
+                 va="top")
+    return fig
+
+
+def _short(path: str, width: int = 48) -> str:
+    return path if len(path) <= width else "…" + path[-(width - 1):]
+
+
+def provenance_block(fig, p, top: float) -> None:
+    """The provenance (versions, input-file hashes, command line, seeds) from ``top`` down."""
+    fig.text(0.07, top + 0.012, "Provenance", fontsize=9.5, weight="bold")
+    versions = [["mavctl", p.mavctl_version], ["python", p.python_version]] + [list(x) for x in p.dependencies]
+    names = [x[0] for x in versions]
+    h1 = 0.04
+    table(fig.add_axes([0.07, top - h1, 0.86, h1]), [[x[1] for x in versions]], names, fontsize=7.5)
+    files = [[f.role, _short(f.path), f.sha256 or "– (not a file)"] for f in p.inputs]
+    top2 = top - h1 - 0.02
+    h2 = 0.02 * (len(files) + 1)
+    table(fig.add_axes([0.07, top2 - h2, 0.86, h2]), files, ["input", "path", "SHA-256"], fontsize=6.5)
+    seeds = "; ".join(f"{k} {v}" for k, v in p.seeds) or "none"
+    fig.text(0.07, top2 - h2 - 0.025, wrap(f"Command line: {p.command_line}\nSeeds: {seeds}", 120), fontsize=7.5,
+             va="top")
