@@ -49,7 +49,7 @@ def comparison_rows(d: ReportData) -> list[list[str]]:
         peak = max((x.metrics.peak_input for x in ver.runs if math.isfinite(x.metrics.peak_input)), default=math.nan)
         perf = getattr(c.performance, "pass_fraction", None)
         rows.append([c.name, _envelope_cell(c, d.vehicle), over, settle, f"{fmt_number(100 * peak, 3)}%",
-                     fmt_number(ver.margins.disk_margin, 3) if ver.margins else "–",
+                     fmt_number(ver.margins.disk_margin, 4) if ver.margins else "–",
                      f"{ver.monte_carlo.fraction_stable:.1%}" if ver.monte_carlo else "–",
                      "–" if perf is None else f"{perf:.1%}", fmt_number(c.step_time_us, 3)])
     return rows

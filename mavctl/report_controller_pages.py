@@ -131,7 +131,8 @@ def _metric_rows(d: ReportData, ver) -> list[list[str]]:
             if r is None:
                 continue
             m = r.metrics
-            att = "∞" if not math.isfinite(m.peak_attitude) else f"{fmt_number(math.degrees(m.peak_attitude), 3)}°"
+            deg = math.degrees(m.peak_attitude)
+            att = "∞" if not math.isfinite(deg) else f"{fmt_number(deg if abs(deg) > 1e-9 else 0.0, 3)}°"
             settle = "–" if m.settling_beats is None else fmt_number(m.settling_beats, 3)
             cmp = comp.get(nme)
             rows.append([nme, f, "pass" if r.passed else "FAIL", att, settle, _pct(m.overshoot), _pct(m.peak_input),

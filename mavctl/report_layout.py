@@ -14,8 +14,8 @@ import textwrap
 A4 = (8.27, 11.69)  # [in]
 #: no ink within this distance of the paper's edge [mm]
 MARGIN_MM = 5.0
-#: the highest figure coordinate content may use (below the title and a two-line subtitle)
-CONTENT_TOP = 0.905
+#: the top of the content (figure coordinates): below the title, a two-line subtitle and a table's title
+CONTENT_TOP = 0.885
 #: the page footer's height (figure coordinates): content stays above it
 FOOTER_TOP = 0.045
 
@@ -31,9 +31,10 @@ def page(plt, title: str, subtitle: str = ""):
     fig = plt.figure(figsize=A4)
     fig.text(0.07, 0.965, title, fontsize=15 if len(title) <= 70 else 12, weight="bold", va="top")
     if subtitle:
-        size, width = 8.5, 108
+        size, width = 8.5, 100
         while len(textwrap.wrap(subtitle, width)) > 2 and size > 6:
-            size, width = size - 0.5, int(width * 8.5 / (size - 0.5))
+            size -= 0.5
+            width = int(100 * 8.5 / size)
         fig.text(0.07, 0.94, wrap(subtitle, width), fontsize=size, va="top", color="0.3")
     return fig
 
@@ -93,9 +94,15 @@ def _overflowing_cells(t, renderer) -> list[tuple[int, int]]:
     return out
 
 
+def _inside_other(ax, axes) -> bool:
+    """A colour bar or secondary axis: drawn beside its parent axes, which it may touch."""
+    return ax.get_label() == "<colorbar>" or any(ax in getattr(o, "child_axes", ()) for o in axes)
+
+
 def layout_problems(fig, margin_mm: float = MARGIN_MM) -> list[str]:
-    """What is wrong with a page's layout: each text outside the margins, each table cell whose text
-    overflows it, each table running out of its axes at the bottom.  Empty when the page is clean."""
+    """What is wrong with a page's layout: each text outside the margins, each page-level text (title,
+    subtitle, caption, footer) overlapping another or an axes' drawn area, each table cell whose text
+    overflows it, each table running into the footer.  Empty when the page is clean."""
     from matplotlib.table import Table
 
     fig.canvas.draw()
@@ -116,6 +123,14 @@ def layout_problems(fig, margin_mm: float = MARGIN_MM) -> list[str]:
             name = ax.get_title() or ax.get_ylabel() or ax.get_label() or "axes"
             problems.append(f"text outside the margins: axes {name[:40]!r} at ({b.x0 / W:.3f}, {b.y0 / H:.3f}, "
                             f"{b.x1 / W:.3f}, {b.y1 / H:.3f}) of the page")
+    boxes = [(f"axes {ax.get_title() or ax.get_ylabel() or 'axes'!r}"[:50], ax.get_tightbbox(renderer))
+             for ax in fig.axes if not _inside_other(ax, fig.axes)]
+    texts = [(f"text {t.get_text()[:30]!r}", t.get_window_extent(renderer)) for t in fig.texts
+             if t.get_visible() and t.get_text().strip()]
+    for i, (name, b) in enumerate(texts):
+        for other, ob in texts[i + 1:] + boxes:
+            if ob is not None and b.overlaps(ob):
+                problems.append(f"{name} overlaps {other}")
     for tab in fig.findobj(Table):
         for key in _overflowing_cells(tab, renderer):
             problems.append(f"text overflows its table cell {key}: {tab.get_celld()[key].get_text().get_text()[:40]!r}")

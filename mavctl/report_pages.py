@@ -20,7 +20,7 @@ from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
 from .report_comparison_pages import provenance_block
-from .report_layout import A4, page, table, wrap  # noqa: F401 - shared with the other page modules
+from .report_layout import A4, CONTENT_TOP, page, table, wrap  # noqa: F401 - shared with the other page modules
 from .signals import MODE_NAMES, STATES
 
 # -- layout helpers ---------------------------------------------------------------------------
@@ -120,7 +120,7 @@ def _pass_rows(d: ReportData) -> list[list[str]]:
             row.append(f"{passed_count([r for r in c.verification.runs if r.fidelity == f])} pass")
         m = c.verification.margins
         mc = c.verification.monte_carlo
-        row.append(fmt_number(m.disk_margin, 3) if m else "–")
+        row.append(fmt_number(m.disk_margin, 4) if m else "–")
         row.append(f"{mc.fraction_stable:.1%}" if mc else "–")
         rows.append(row)
     return rows
@@ -174,7 +174,7 @@ def _morphology_rows(v) -> list[list[str]]:
 def vehicle_page(plt, d: ReportData):
     v = d.vehicle
     fig = page(plt, "Vehicle data", v.source)
-    ax = fig.add_axes([0.07, 0.45, 0.86, 0.45])
+    ax = fig.add_axes([0.07, CONTENT_TOP - 0.45, 0.86, 0.45])
     table(ax, _morphology_rows(v), ["quantity", "value", "SI / note"], fontsize=9, col_widths=[0.4, 0.3, 0.3],
           title="Morphology and kinematics (the paper's Table II for the bundled species)")
     t = d.plant.trim

@@ -25,14 +25,16 @@ def _text(path):
 def fruit_fly_report(tmp_path_factory):
     path = tmp_path_factory.mktemp("report") / "fruit_fly.pdf"
     write_report("fruit_fly", specs=["lqr", "pole_placement"], path=path, fidelities=("linear", "averaged"),
-                 scenarios=SCENARIOS, monte_carlo_samples=20, workers=1)
+                 scenarios=SCENARIOS, monte_carlo_samples=20, workers=1, performance_samples=0, time_steps=False,
+                 envelope=False)
     return path
 
 
 def test_report_opens_with_the_expected_pages(fruit_fly_report):
     reader, pages = _text(fruit_fly_report)
-    # summary, vehicle, derivatives, modes, averaging validity, mode shapes, plant + 3 pages per controller
-    assert len(reader.pages) == 7 + 3 * 2
+    # summary, vehicle, derivatives, modes, averaging validity, mode shapes, plant, scenarios, comparison
+    # + 5 pages per controller (spec and gains, responses, inputs, frequency domain, verdicts)
+    assert len(reader.pages) == 9 + 5 * 2
     for i, text in enumerate(pages, 1):
         assert f"page {i} of {len(pages)}" in text
     assert "Verdict" in pages[0]
@@ -55,7 +57,8 @@ def test_report_holds_the_librarys_numbers(fruit_fly_report):
 def test_report_is_reproducible(fruit_fly_report, tmp_path):
     again = tmp_path / "again.pdf"
     write_report("fruit_fly", specs=["lqr", "pole_placement"], path=again, fidelities=("linear", "averaged"),
-                 scenarios=SCENARIOS, monte_carlo_samples=20, workers=1)
+                 scenarios=SCENARIOS, monte_carlo_samples=20, workers=1, performance_samples=0, time_steps=False,
+                 envelope=False)
     assert _text(again)[1] == _text(fruit_fly_report)[1]
 
 
@@ -67,7 +70,7 @@ def test_failed_verification_still_gets_a_report_that_says_so(tmp_path):
         '[scenario.criteria]\nsettle_wingbeats = 1\n')
     path = tmp_path / "hawkmoth.pdf"
     write_report("hawkmoth", specs=["lqr"], path=path, fidelities=("linear",),
-                 scenarios=load_scenarios(strict), monte_carlo_samples=0)
+                 scenarios=load_scenarios(strict), monte_carlo_samples=0, envelope=False, performance_samples=0)
     _reader, pages = _text(path)
     assert "Verdict: FAIL" in pages[0]
     assert "impossible_settling" in pages[0]

@@ -183,6 +183,14 @@ def test_the_margin_checker_catches_an_overflowing_page(tmp_path):
     assert _ink_outside_margins(tmp_path / "bad.pdf", tmp_path) == [1]
 
 
+def test_the_layout_checker_catches_a_subtitle_overlapping_a_table_title():
+    fig = page(plt, "A page", "a subtitle long enough to take two lines of the page's width, " * 3)
+    table(fig.add_axes([0.05, 0.80, 0.9, 0.105]), [["a", "b"]], ["x", "y"], title="A table title")
+    problems = layout_problems(fig)
+    plt.close(fig)
+    assert any("overlaps axes" in p for p in problems), problems
+
+
 # -- content ----------------------------------------------------------------------------------
 
 def test_text_holds_each_specs_horizon_and_weights(pages):
