@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .envelope import DURATIONS
 from .evidence import ENVELOPE_DURATION, ENVELOPE_FIDELITY, ControllerEvidence, ReportData
 from .formatting import fmt_number
@@ -13,6 +15,9 @@ from .report_layout import CONTENT_TOP, page, table, wrap
 from .scenario_kinds import PositionStepScenario
 
 _MAX_ROWS = 44
+#: the columns of :func:`comparison_rows`
+COMPARISON_HEADER = ["controller", f"worst gust, {ENVELOPE_DURATION:g} beats", "step overshoot", "settle [beats]",
+                     "peak input", "disk margin", "MC stable", "MC perf. pass", "step [µs]"]
 
 
 def _step_scenario(d: ReportData) -> str | None:
@@ -81,25 +86,42 @@ def _envelope_curves(ax, d: ReportData) -> bool:
     return drawn
 
 
+def _direction_bars(ax, d: ReportData) -> None:
+    """The envelope at the headline duration per gust direction, a bar per controller."""
+    shown = [c for c in d.controllers if c.envelope_points(ENVELOPE_DURATION)]
+    dirs = [p.direction for p in shown[0].envelope_points(ENVELOPE_DURATION)] if shown else []
+    width = 0.8 / max(len(shown), 1)
+    for k, c in enumerate(shown):
+        by = {p.direction: p.speed_U for p in c.envelope_points(ENVELOPE_DURATION)}
+        ax.bar(np.arange(len(dirs)) + (k - (len(shown) - 1) / 2) * width, [by.get(x, np.nan) for x in dirs], width,
+               color=f"C{d.controllers.index(c)}", label=c.name)
+    ax.set_xticks(range(len(dirs)), [f"gust along {x}" for x in dirs], fontsize=7)
+    ax.set_ylabel("largest survived peak gust [U]", fontsize=8)
+    ax.set_title(f"Envelope per direction at {ENVELOPE_DURATION:g} wingbeats", fontsize=9)
+    ax.tick_params(labelsize=7)
+    ax.grid(True, axis="y", lw=0.3)
+    if shown:
+        ax.legend(fontsize=7)
+
+
 def comparison_page(plt, d: ReportData):
     step, fid = _step_scenario(d), _step_fidelity(d)
     notes = {c.envelope_note for c in d.controllers if c.envelope_note}
     fig = page(plt, "Comparison of the controllers",
                f"{d.vehicle.label or d.vehicle.name}; envelope: the largest peak of a 1-cosine gust whose run still "
                "passes its scenario's criteria (bisection to 2%); " + "; ".join(sorted(notes)))
-    ax = fig.add_axes([0.12, 0.56, 0.74, 0.3])
+    ax = fig.add_axes([0.12, 0.61, 0.74, 0.25])
     _envelope_curves(ax, d)
+    _direction_bars(fig.add_axes([0.12, 0.32, 0.74, 0.2]), d)
     rows = comparison_rows(d)
-    height = 0.026 * (len(rows) + 1) + 0.01
-    table(fig.add_axes([0.03, 0.47 - height, 0.94, height]), rows,
-          ["controller", f"worst gust, {ENVELOPE_DURATION:g} beats", f"{step or 'step'} overshoot",
-           "settle [beats]", "peak input", "disk margin", "MC stable", "MC perf. pass", "step [µs]"],
-          fontsize=7, title="Side by side")
+    height = 0.022 * (len(rows) + 1) + 0.01
+    table(fig.add_axes([0.03, 0.24 - height, 0.94, height]), rows, COMPARISON_HEADER, fontsize=7,
+          title="Side by side")
     text = (f"Step columns: {step or 'no position step'} at the {fid} fidelity (settling from the onset). Peak input: "
             "the largest applied input ÷ its limit over every run. MC stable: share of the eigenvalue Monte Carlo's "
             "samples stable; MC perf. pass: share of the performance Monte Carlo's samples passing every criterion. "
             "Step: median wall time of one controller step on this machine.")
-    fig.text(0.05, 0.47 - height - 0.03, wrap(text, 120), fontsize=7.5, va="top")
+    fig.text(0.05, 0.24 - height - 0.02, wrap(text, 125), fontsize=7, va="top")
     return fig
 
 

@@ -19,7 +19,7 @@ from .evidence import ReportData
 from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed_count
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
-from .report_comparison_pages import provenance_block
+from .report_comparison_pages import COMPARISON_HEADER, comparison_rows, provenance_block
 from .report_layout import A4, CONTENT_TOP, page, table, wrap  # noqa: F401 - shared with the other page modules
 from .signals import MODE_NAMES, STATES
 
@@ -138,13 +138,18 @@ def summary_page(plt, d: ReportData):
     fig.text(0.07, 0.85, body + "\n\n" + facts, fontsize=8.5, va="top", family="DejaVu Sans")
     lines = body.count("\n") + facts.count("\n") + 3
     rows = _pass_rows(d)
-    top = 0.85 - 0.0145 * lines - 0.04
+    top = 0.85 - 0.0125 * lines - 0.03
     height = 0.024 * (len(rows) + 1)
     header = ["controller"] + list(d.fidelities) + ["disk margin", "MC stable"]
     table(fig.add_axes([0.07, top - height, 0.86, height]), rows, header, fontsize=8.5,
           title="Closed-loop runs passed (scenario × fidelity), margins, Monte Carlo")
+    top -= height + 0.05
+    rows = comparison_rows(d)
+    height = 0.022 * (len(rows) + 1)
+    table(fig.add_axes([0.07, top - height, 0.86, height]), rows, COMPARISON_HEADER, fontsize=7,
+          title="Side by side (page “Comparison of the controllers”)")
     if d.provenance is not None:
-        provenance_block(fig, d.provenance, min(top - height - 0.06, 0.42))
+        provenance_block(fig, d.provenance, min(top - height - 0.06, 0.36))
     return fig
 
 
