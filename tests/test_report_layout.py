@@ -247,16 +247,26 @@ def test_cli_command_line_is_the_shell_command():
 
 # -- files and the command line ---------------------------------------------------------------
 
-def test_report_is_written_with_the_users_umask(data, tmp_path):
+def _one_page_pdf(path) -> None:
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    fig = page(plt, "One page")
+    with PdfPages(path) as out:  # as render() writes the report's temporary file
+        out.savefig(fig)
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("umask, mode", [(0o027, 0o640), (0o022, 0o644), (0o077, 0o600)])
+def test_report_is_written_with_the_users_umask(tmp_path, umask, mode):
     from mavctl._output import write_atomically
 
-    old = os.umask(0o027)
+    old = os.umask(umask)
     try:
         target = tmp_path / "r.pdf"
-        write_atomically(target, lambda tmp: render(dataclasses.replace(data, controllers=data.controllers[:1]), tmp))
+        write_atomically(target, _one_page_pdf)
     finally:
         os.umask(old)
-    assert target.stat().st_mode & 0o777 == 0o640
+    assert target.stat().st_mode & 0o777 == mode
 
 
 def test_report_cli_options_parse():
