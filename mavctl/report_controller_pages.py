@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from .evidence import ControllerEvidence, ReportData
-from .formatting import fmt_number, per_wingbeat, runs_by_scenario
+from .formatting import fmt_number, fmt_si, per_wingbeat, runs_by_scenario
 from .report_comparison_pages import performance_page
 from .report_frequency_pages import frequency_page
 from .report_layout import CONTENT_TOP, page, table, wrap
@@ -104,8 +104,10 @@ def _panel(ax, d: ReportData, runs, scen: str, state: str, unit: str) -> None:
 
 
 def _responses_page(plt, d: ReportData, c: ControllerEvidence):
+    t = d.plant.trim
     fig = page(plt, f"Controller '{c.name}': step and gust responses",
-               f"{d.vehicle.label or d.vehicle.name}; wingbeat-averaged states of " + fidelity_caption(d.fidelities))
+               f"{d.vehicle.label or d.vehicle.name}, kinematics trimmed for hover ({t.trim_variable.replace('_', ' ')} "
+               f"{fmt_si(t.trim_variable, t.value)}); wingbeat-averaged states of " + fidelity_caption(d.fidelities))
     runs = {(r.scenario, r.fidelity): r.run for r in c.verification.runs}
     present = {r.scenario for r in c.verification.runs}
     panels = [p for p in _PANELS if p[0] in present] or [(n, "x", "R") for n in list(present)[:6]]
