@@ -142,21 +142,52 @@ def _select_scenarios(file: str | None, names: list[str] | None):
 def cmd_verify(args: argparse.Namespace) -> int:
     from .closed_loop import SimulationOptions
     from .controllers import design_for
+    from .performance import format_performance
     from .verify import verify
 
     fidelities = parse_fidelities(args.fidelity)
     scenarios = _select_scenarios(args.scenarios, args.scenario)
     check_scheduler(args.scheduler)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
+    performance = _performance_campaign(args, scenarios, options)  # checked here, run after the verification
     controller = design_for(args.plant, args.spec)
     result = verify(controller, scenarios, fidelities, options, margins=not args.no_margins,
                     monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
                     scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty())
+    campaign = performance() if performance else None
     if args.json:
-        print_json(result.to_dict())
+        print_json({**result.to_dict(), **({} if campaign is None else {"performance_monte_carlo": campaign.to_dict()})})
     else:
         print(format_verification(result))
+        if campaign is not None:
+            print("\n" + format_performance(campaign))
     return 0 if result.passed else 1
+
+
+def _performance_campaign(args: argparse.Namespace, scenarios, options):
+    """``--performance-samples N [--perturbation FILE] [--redesign]``: the Monte Carlo on performance
+    (:func:`mavctl.performance.performance_monte_carlo`) as a function to call after the verification,
+    its table and scenarios checked now, before any compute; None without it.  Its scenarios: the
+    ``--scenario`` ones, else the default gusts and x step of the scenario file; its fidelities:
+    ``--fidelity`` unless all, else linear and averaged; its seed ``--seed``."""
+    if not args.performance_samples:
+        if args.perturbation is not None or args.redesign:
+            raise ArgumentError("--perturbation and --redesign go with --performance-samples N")
+        return None
+    from .performance import DEFAULT_FIDELITIES, DEFAULT_SCENARIOS, performance_monte_carlo
+    from .perturbation import load_perturbation
+
+    table = load_perturbation(args.perturbation)
+    table.check(load_vehicle(args.plant))
+    chosen = scenarios if args.scenario else [s for s in scenarios if s.name in DEFAULT_SCENARIOS]
+    if not chosen:
+        raise ArgumentError(f"--performance-samples: the scenario file has none of {', '.join(DEFAULT_SCENARIOS)}; "
+                            "choose its scenarios with --scenario NAME")
+    fidelities = DEFAULT_FIDELITIES if args.fidelity == "all" else parse_fidelities(args.fidelity)
+    return lambda: performance_monte_carlo(args.plant, args.spec, args.performance_samples, chosen, fidelities, table,
+                                           seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                                           progress=not args.json and sys.stderr.isatty(),
+                                           redesign=args.redesign, options=options)
 
 
 # -- report ---------------------------------------------------------------------------

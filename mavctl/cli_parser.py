@@ -132,6 +132,17 @@ def _add_verify(sub) -> None:
                    help="run the Monte Carlo on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, "
                         "connected to and checked before any compute (needs mavctl[dask]; the scheduler must "
                         "be trusted: results travel by pickle)")
+    # -- Monte Carlo on performance (mavctl.performance) --
+    p.add_argument("--performance-samples", type=integer(0, MAX_SAMPLES), default=0, metavar="N",
+                   help=f"after the verification, a Monte Carlo on performance: N perturbed vehicles, each re-trimmed "
+                        f"and flown through the gusts and the x step (or the --scenario ones) at the linear and "
+                        f"averaged fidelities (or --fidelity), 0 … {MAX_SAMPLES} (default 0: none)")
+    p.add_argument("--perturbation", default=None, metavar="FILE",
+                   help="perturbation table (TOML) of the performance Monte Carlo (default: the one shipped)")
+    p.add_argument("--redesign", action="store_true",
+                   help="performance Monte Carlo: design the spec anew on each sample (default: the controller "
+                        "designed on the nominal vehicle flies every sample)")
+    # -- end Monte Carlo on performance --
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_verify)
 

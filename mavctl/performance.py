@@ -1,0 +1,470 @@
+"""Monte Carlo on performance: closed-loop metrics over perturbed vehicles.
+
+:func:`performance_monte_carlo` draws vehicles from a perturbation table
+(:mod:`mavctl.perturbation`: mass, inertia, morphology, kinematics), and for each sample
+
+1. builds the perturbed :class:`~mavctl.vehicle.Vehicle` (``dataclasses.replace``, re-validated);
+2. re-trims it and rebuilds its plant (:func:`~mavctl.plant.build_plant`: a new strip model, trim,
+   A and B — the trim's stroke amplitude follows the mass, and so on);
+3. flies the controller on it: by default the controller designed on the NOMINAL vehicle,
+   applied unchanged to the perturbed plant (robustness: the law a vehicle ships with meets a
+   vehicle that differs from its model), or with ``redesign=True`` the same spec designed anew
+   on the perturbed vehicle (what re-tuning per vehicle would achieve);
+4. simulates the chosen scenarios (default: the gusts ``gust_head_on``, ``gust_side``,
+   ``gust_vertical`` and the step ``step_x`` of the shipped scenario file) at the chosen
+   fidelities (default linear and averaged), with :func:`~mavctl.metrics.compute_metrics` and
+   :func:`~mavctl.metrics.verdict` per run.
+
+The nominal controller runs once every ``sample_wingbeats`` beats of the vehicle it flies (its
+clock is the wingbeat): when the flap frequency is perturbed, its sample time follows the
+perturbed beat.  The linear fidelity simulates the perturbed plant's A and B of the controller's
+design method; the averaged and resolved fidelities the perturbed nonlinear model.  A sample
+whose vehicle, trim or design fails counts as failing, with the reason; it is never fatal.
+
+The result gives, per scenario, fidelity and metric (every float field of
+:class:`~mavctl.metrics.Metrics`), the median, the 5th and 95th percentiles and the worst
+(largest) value over the samples that could be built, the fraction of samples that pass every
+run, and the worst sample: the one with the most failing runs, among equals the one with the
+largest peak attitude relative to its scenario's limit (a sample that could not be built is the
+worst of all).  Percentiles are sample values (the inverted distribution function, no
+interpolation), so a run that never settled (settling ``None``, counted as ∞) stays ∞.
+
+Samples are independent: with ``workers`` (a local process pool) or ``scheduler`` (a Dask
+cluster, which must be trusted: jobs and results travel by pickle) each job carries only the
+vehicle, the spec, the scenarios and the drawn values; workers rebuild the nominal controller
+once per process.  Each sample's draw comes from its own generator, so the result equals the
+serial one bit for bit, whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import pickle
+import typing
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from . import __version__
+from .closed_loop import SimulationOptions, simulate
+from .controllers import Controller, ControllerSpec, design_for, load_spec
+from .errors import ArgumentError, MavctlError
+from .metrics import Metrics, compute_metrics, verdict
+from .perturbation import QUANTITIES, Perturbation, draw, in_file_units, load_perturbation, perturbed_vehicle
+from .plant import Plant, build_plant
+from .robustness import check_samples
+from .scenarios import Scenario, load_scenarios
+from .scheduler import check_scheduler, distributed_module, scheduler_security
+from .signals import FIDELITIES
+from .vehicle import Vehicle, load_vehicle
+
+__all__ = ["DEFAULT_FIDELITIES", "DEFAULT_SCENARIOS", "MetricDistribution", "PerformanceMonteCarlo",
+           "PerformanceSample", "SampleRun", "format_performance", "metric_fields", "performance_monte_carlo",
+           "sample_performance"]
+
+#: the scenarios of the shipped file a campaign runs by default
+DEFAULT_SCENARIOS: tuple[str, ...] = ("gust_head_on", "gust_side", "gust_vertical", "step_x")
+#: the fidelities a campaign runs by default
+DEFAULT_FIDELITIES: tuple[str, ...] = ("linear", "averaged")
+
+#: how a metric is shown: (unit, factor from its SI value); others are shown in SI ("SI")
+_SHOWN: dict[str, tuple[str, float]] = {
+    "peak_attitude": ("deg", 180.0 / math.pi), "peak_position_deviation": ("mm", 1e3),
+    "settling_beats": ("wingbeats", 1.0), "settling_time": ("ms", 1e3), "overshoot": ("%", 100.0),
+    "peak_input": ("x limit", 1.0), "rms_input": ("x limit", 1.0), "peak_command": ("x limit", 1.0),
+    "saturation_fraction": ("%", 100.0), "final_error": ("-", 1.0), "final_position_error": ("mm", 1e3),
+    "fallback_share": ("%", 100.0)}
+#: metrics whose None means "never happened within the run" (counted as ∞), not "not applicable"
+_NONE_IS_INFINITE = ("settling_beats", "settling_time")
+
+
+def metric_fields() -> tuple[str, ...]:
+    """The float fields of :class:`~mavctl.metrics.Metrics` (optional ones included), in order."""
+    hints = typing.get_type_hints(Metrics)
+    return tuple(f.name for f in dataclasses.fields(Metrics)
+                 if hints[f.name] is float or (float in typing.get_args(hints[f.name])
+                                               and bool not in typing.get_args(hints[f.name])))
+
+
+# -- results -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MetricDistribution:
+    """One metric of one scenario at one fidelity over the samples, in ``unit``."""
+
+    scenario: str
+    fidelity: str
+    metric: str
+    unit: str
+    median: float
+    p5: float
+    p95: float
+    worst: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class SampleRun:
+    """One run of a sample: its verdict and metrics (None if the run raised an error)."""
+
+    scenario: str
+    fidelity: str
+    passed: bool
+    failures: tuple[str, ...]
+    metrics: Metrics | None
+
+
+@dataclass(frozen=True)
+class PerformanceSample:
+    """One perturbed vehicle.
+
+    index : the sample's number (its draw comes from ``default_rng([seed, index])``)
+    parameters : (quantity, value in the unit of :data:`mavctl.perturbation.QUANTITIES`) per quantity
+    passed : every run passed;  failures : "scenario@fidelity: message" per failed criterion,
+        or "vehicle: …", "trim: …", "design: …" when the sample could not be built
+    trim_value : the perturbed vehicle's trimmed trim variable, SI (rad or Hz; None if not trimmed)
+    peak_attitude_ratio : largest peak attitude ÷ the scenario's attitude limit over its runs [-]
+        (∞ if the sample could not be built)
+    runs : its runs (empty if it could not be built)
+    """
+
+    index: int
+    parameters: tuple[tuple[str, float], ...]
+    passed: bool
+    failures: tuple[str, ...]
+    trim_value: float | None = None
+    peak_attitude_ratio: float = math.inf
+    runs: tuple[SampleRun, ...] = ()
+
+    @property
+    def built(self) -> bool:
+        return bool(self.runs)
+
+    @property
+    def failing_runs(self) -> int:
+        return sum(not r.passed for r in self.runs) if self.runs else math.inf
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"index": self.index, "parameters": dict(self.parameters), "passed": self.passed,
+                "failures": list(self.failures), "trim_value": self.trim_value,
+                "peak_attitude_ratio": self.peak_attitude_ratio,
+                "runs": [{"scenario": r.scenario, "fidelity": r.fidelity, "passed": r.passed,
+                          "failures": list(r.failures), "metrics": None if r.metrics is None else
+                          {k: getattr(r.metrics, k) for k in metric_fields()}} for r in self.runs]}
+
+
+_HEADER = ["scenario", "fidelity", "metric", "unit", "median", "p5", "p95", "worst"]
+
+
+@dataclass(frozen=True)
+class PerformanceMonteCarlo:
+    """A Monte Carlo campaign on performance (see the module docstring).
+
+    perturbation : (quantity, distribution, relative size) per perturbed quantity
+    distributions : per scenario, fidelity and metric
+    pass_fraction : share of the samples that passed every run [-]
+    worst : the worst sample; sample_results : every sample, by index
+    redesign : False — the nominal controller on each perturbed vehicle; True — designed anew
+    """
+
+    spec: str
+    samples: int
+    seed: int
+    scenarios: tuple[str, ...]
+    fidelities: tuple[str, ...]
+    perturbation: tuple[tuple[str, str, float], ...]
+    distributions: tuple[MetricDistribution, ...]
+    pass_fraction: float
+    worst: PerformanceSample
+    sample_results: tuple[PerformanceSample, ...]
+    vehicle: str = ""
+    redesign: bool = False
+
+    def rows(self) -> list[list[str]]:
+        """The distributions as a table of text cells, the header first (4 significant figures)."""
+        return [list(_HEADER)] + [[d.scenario, d.fidelity, d.metric, d.unit, *(_cell(x) for x in
+                                   (d.median, d.p5, d.p95, d.worst))] for d in self.distributions]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mavctl_version": __version__, "schema": 1, "plant": self.vehicle, "controller": self.spec,
+                "samples": self.samples, "seed": self.seed, "redesign": self.redesign,
+                "scenarios": list(self.scenarios), "fidelities": list(self.fidelities),
+                "perturbation": [{"quantity": q, "distribution": d, "size": s, "unit": QUANTITIES[q].unit}
+                                 for q, d, s in self.perturbation],
+                "pass_fraction": self.pass_fraction,
+                "distributions": [d.to_dict() for d in self.distributions],
+                "worst": self.worst.to_dict(), "sample_results": [s.to_dict() for s in self.sample_results],
+                "units": {"size": "relative (std, or half-range for uniform)", "parameters": "unit of each quantity",
+                          "distributions": "unit of each entry", "trim_value": "SI (rad or Hz)"}}
+
+
+def _cell(x: float) -> str:
+    if not math.isfinite(x):
+        return "inf" if x > 0 else ("-inf" if x < 0 else "n/a")
+    return f"{x:.4g}"
+
+
+# -- one sample ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Campaign:
+    """What a worker needs for a sample (small, picklable: no CasADi objects)."""
+
+    vehicle: Vehicle
+    spec: ControllerSpec
+    scenarios: tuple[Scenario, ...]
+    fidelities: tuple[str, ...]
+    redesign: bool
+    options: SimulationOptions
+
+
+class _Retimed:
+    """The nominal controller flying another plant: it samples every ``sample_wingbeats`` beats
+    of that plant (its clock is the wingbeat), so its ``dt`` follows the plant's beat."""
+
+    def __init__(self, controller: Controller, plant: Plant):
+        self._law, self.inputs, self.name = controller, controller.inputs, controller.name
+        self.dt = None if controller.dt is None else controller.sample_wingbeats * plant.dt
+
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        return self._law.step(x, reference)
+
+    def reset(self) -> None:
+        self._law.reset()
+
+    @property
+    def fallback_counts(self) -> dict[str, int]:
+        return self._law.fallback_counts
+
+
+_NOMINAL: dict[bytes, Controller] = {}
+
+
+def _nominal(campaign: _Campaign) -> Controller:
+    """The spec designed on the nominal vehicle, once per process."""
+    key = pickle.dumps((campaign.vehicle, campaign.spec))
+    if key not in _NOMINAL:
+        _NOMINAL[key] = design_for(campaign.vehicle, campaign.spec)
+    return _NOMINAL[key]
+
+
+def _failed(index: int, parameters, stage: str, exc: Exception, trim_value: float | None = None) -> PerformanceSample:
+    reason = str(exc) if isinstance(exc, MavctlError) else f"{type(exc).__name__}: {exc}"
+    return PerformanceSample(index=index, parameters=in_file_units(parameters), passed=False,
+                             failures=(f"{stage}: {reason}",), trim_value=trim_value)
+
+
+def _run(law: Any, plant: Plant, scenario: Scenario, fidelity: str, options: SimulationOptions) -> SampleRun:
+    try:
+        run = simulate(law, scenario, fidelity, plant=plant, options=options)
+        metrics = compute_metrics(run, plant)
+    except MavctlError as exc:
+        return SampleRun(scenario.name, fidelity, False, (f"error: {exc}",), None)
+    v = verdict(metrics, run)
+    return SampleRun(scenario.name, fidelity, v.passed, tuple(v.failures), metrics)
+
+
+def sample_performance(campaign: _Campaign, index: int, parameters: tuple[tuple[str, float], ...]) -> PerformanceSample:
+    """Build, (re)design and fly one sample (``parameters``: quantity, value SI)."""
+    try:
+        vehicle = perturbed_vehicle(campaign.vehicle, parameters)
+    except Exception as exc:  # noqa: BLE001 - a sample that cannot be built fails, never the campaign
+        return _failed(index, parameters, "vehicle", exc)
+    nominal = None if campaign.redesign else _nominal(campaign)
+    try:
+        plant = (build_plant(vehicle, method=campaign.spec.plant_method) if campaign.redesign else
+                 build_plant(vehicle, method=nominal.plant.method, inputs=nominal.plant.inputs))
+    except Exception as exc:  # noqa: BLE001
+        return _failed(index, parameters, "trim", exc)
+    try:
+        law = design_for(vehicle, campaign.spec, plant=plant) if campaign.redesign else _Retimed(nominal, plant)
+    except Exception as exc:  # noqa: BLE001
+        return _failed(index, parameters, "design", exc, plant.trim.value)
+    runs = tuple(_run(law, plant, s, f, campaign.options) for s in campaign.scenarios for f in campaign.fidelities)
+    failures = tuple(f"{r.scenario}@{r.fidelity}: {msg}" for r in runs for msg in r.failures)
+    limits = {s.name: s.criteria.attitude_limit for s in campaign.scenarios}
+    ratio = max((r.metrics.peak_attitude / limits[r.scenario] if r.metrics is not None else math.inf) for r in runs)
+    return PerformanceSample(index=index, parameters=in_file_units(parameters), passed=not failures, failures=failures,
+                             trim_value=plant.trim.value, peak_attitude_ratio=float(ratio), runs=runs)
+
+
+def _job(args: tuple[_Campaign, int, tuple[tuple[str, float], ...]]) -> PerformanceSample:
+    return sample_performance(*args)
+
+
+def _map_samples(jobs: list, workers: int, scheduler: str | None, advance: Callable[[], None]) -> list:
+    """The samples of ``jobs``, in order: here, in a local pool of ``workers``, or on a Dask cluster."""
+    if scheduler is not None:
+        client = distributed_module().Client(scheduler, security=scheduler_security(scheduler))
+        try:
+            futures = client.map(_job, jobs, pure=False)
+            return [_advanced(f.result(), advance) for f in futures]
+        finally:
+            client.close()
+    if workers <= 1 or len(jobs) <= 1:
+        return [_advanced(_job(j), advance) for j in jobs]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        return [_advanced(s, advance) for s in pool.map(_job, jobs)]
+
+
+def _advanced(sample: PerformanceSample, advance: Callable[[], None]) -> PerformanceSample:
+    advance()
+    return sample
+
+
+# -- the campaign --------------------------------------------------------------------------
+
+def _quantile(values: np.ndarray, q: float) -> float:
+    return float(np.quantile(values, q, method="inverted_cdf"))
+
+
+def _distributions(samples: Sequence[PerformanceSample], scenarios: Sequence[str],
+                   fidelities: Sequence[str]) -> tuple[MetricDistribution, ...]:
+    by_run: dict[tuple[str, str], list[Metrics]] = {}
+    for s in samples:
+        for r in s.runs:
+            if r.metrics is not None:
+                by_run.setdefault((r.scenario, r.fidelity), []).append(r.metrics)
+    out = []
+    for scenario in scenarios:
+        for fidelity in fidelities:
+            metrics = by_run.get((scenario, fidelity), [])
+            for name in metric_fields():
+                unit, factor = _SHOWN.get(name, ("SI", 1.0))
+                raw = [getattr(m, name) for m in metrics]
+                vals = np.array([(math.inf if name in _NONE_IS_INFINITE else math.nan) if x is None else x * factor
+                                 for x in raw], dtype=float)
+                vals = vals[~np.isnan(vals)]
+                if len(vals) == 0:
+                    continue
+                out.append(MetricDistribution(scenario=scenario, fidelity=fidelity, metric=name, unit=unit,
+                                              median=_quantile(vals, 0.5), p5=_quantile(vals, 0.05),
+                                              p95=_quantile(vals, 0.95), worst=float(np.max(vals))))
+    return tuple(out)
+
+
+def _scenarios(scenarios: Sequence[Scenario | str] | None) -> tuple[Scenario, ...]:
+    """Scenario objects, or names looked up in the shipped file (default :data:`DEFAULT_SCENARIOS`)."""
+    given = list(DEFAULT_SCENARIOS if scenarios is None else scenarios)
+    if not given:
+        raise ArgumentError("performance Monte Carlo: give at least one scenario")
+    shipped = {s.name: s for s in load_scenarios()} if any(isinstance(s, str) for s in given) else {}
+    out = []
+    for s in given:
+        if isinstance(s, str) and s not in shipped:
+            raise ArgumentError(f"performance Monte Carlo: scenario {s!r} is not in the shipped scenario file "
+                                f"(has: {', '.join(shipped)})")
+        out.append(shipped[s] if isinstance(s, str) else s)
+    names = [s.name for s in out]
+    if len(set(names)) != len(names):
+        raise ArgumentError(f"performance Monte Carlo: scenarios {names} name one twice")
+    return tuple(out)
+
+
+def _workers(workers: Any) -> int:
+    if workers is None:
+        return os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise ArgumentError(f"performance Monte Carlo: workers must be a whole number >= 0, got {workers!r}")
+    return workers
+
+
+def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, samples: int = 50,
+                            scenarios: Sequence[Scenario | str] | None = None,
+                            fidelities: Sequence[str] = DEFAULT_FIDELITIES,
+                            perturbation: Perturbation | str | None = None, seed: int = 0, workers: int | None = None,
+                            scheduler: str | None = None, progress: bool | Callable[[int, int], None] | None = None,
+                            *, redesign: bool = False,
+                            options: SimulationOptions = SimulationOptions()) -> PerformanceMonteCarlo:
+    """Closed-loop metrics of a controller over vehicles drawn from a perturbation table.
+
+    Parameters
+    ----------
+    vehicle : Vehicle, bundled name or path — the nominal vehicle
+    spec : ControllerSpec, bundled name or path — the controller
+    samples : 1 … :data:`~mavctl.scheduler.MAX_SAMPLES`
+    scenarios : Scenario objects or names in the shipped file (default :data:`DEFAULT_SCENARIOS`)
+    fidelities : subset of :data:`~mavctl.signals.FIDELITIES` (default linear and averaged)
+    perturbation : a :class:`~mavctl.perturbation.Perturbation`, a table's path, or None (the shipped table)
+    seed : sample ``i`` is drawn from ``numpy.random.default_rng([seed, i])``
+    workers : local processes (None: every core; 0 or 1: here)
+    scheduler : a Dask scheduler address (``tcp://`` or ``tls://``; checked first; must be trusted)
+    progress : True for a tqdm bar, or a function called as ``progress(done, total)``
+    redesign : False (default) — the controller designed on the nominal vehicle flies every
+        sample (robustness); True — the spec is designed anew on each sample
+    options : the runs' :class:`~mavctl.closed_loop.SimulationOptions` (input delay, sensor noise)
+    """
+    samples = check_samples(samples)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= 2**32 - 1:
+        raise ArgumentError(f"performance Monte Carlo: seed must be a whole number in [0, 2**32 - 1], got {seed!r}")
+    fidelities = tuple(fidelities)
+    bad = [f for f in fidelities if f not in FIDELITIES]
+    if bad or not fidelities:
+        raise ArgumentError(f"performance Monte Carlo: fidelity {bad[0] if bad else '(none)'!r} is not known "
+                            f"(allowed: {', '.join(FIDELITIES)})")
+    nominal_vehicle, spec = load_vehicle(vehicle), load_spec(spec)
+    table = load_perturbation(perturbation)
+    table.check(nominal_vehicle)
+    chosen = _scenarios(scenarios)
+    workers = _workers(workers)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    campaign = _Campaign(vehicle=nominal_vehicle, spec=spec, scenarios=chosen, fidelities=fidelities,
+                         redesign=bool(redesign), options=options)
+    if not redesign:
+        _nominal(campaign)   # a spec that cannot be designed on the nominal vehicle: one error, before any sample
+    jobs = [(campaign, i, draw(table, nominal_vehicle, int(seed), i)) for i in range(samples)]
+    bar = tqdm(total=samples, desc=f"performance Monte Carlo {nominal_vehicle.name}/{spec.name}",
+               unit="sample") if progress is True else None
+    done = [0]
+
+    def advance() -> None:
+        done[0] += 1
+        if bar is not None:
+            bar.update(1)
+        elif callable(progress):
+            progress(done[0], samples)
+
+    try:
+        results = _map_samples(jobs, workers, scheduler, advance)
+    finally:
+        if bar is not None:
+            bar.close()
+    worst = max(results, key=lambda s: (s.failing_runs, s.peak_attitude_ratio, -s.index))
+    names = tuple(s.name for s in chosen)
+    return PerformanceMonteCarlo(spec=spec.name, samples=samples, seed=int(seed), scenarios=names,
+                                 fidelities=fidelities, perturbation=table.summary(),
+                                 distributions=_distributions(results, names, fidelities),
+                                 pass_fraction=sum(s.passed for s in results) / samples, worst=worst,
+                                 sample_results=tuple(results), vehicle=nominal_vehicle.name,
+                                 redesign=bool(redesign))
+
+
+# -- text ----------------------------------------------------------------------------------
+
+def format_performance(result: PerformanceMonteCarlo) -> str:
+    """The campaign as aligned text: what was perturbed, the pass fraction, the worst sample
+    and the table of :meth:`PerformanceMonteCarlo.rows`."""
+    controller = "redesigned per sample" if result.redesign else "designed on the nominal vehicle"
+    perturbed = ", ".join(f"{q} {d} {s:.3g}" for q, d, s in result.perturbation)
+    w = result.worst
+    lines = [f"Monte Carlo on performance: {result.spec} on {result.vehicle} ({controller}), {result.samples} samples, "
+             f"seed {result.seed}",
+             f"  perturbed (relative size): {perturbed}",
+             f"  passed every run: {result.pass_fraction:.1%}",
+             f"  worst sample #{w.index}: " + ", ".join(f"{q} = {v:.4g} {QUANTITIES[q].unit}".rstrip(" -")
+                                                       for q, v in w.parameters)]
+    lines += [f"    {f}" for f in w.failures[:5]] + ([f"    … {len(w.failures) - 5} more"] if len(w.failures) > 5 else [])
+    rows = result.rows()
+    widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    for r in rows:
+        lines.append("  " + "  ".join(c.ljust(wd) if k < 4 else c.rjust(wd) for k, (c, wd) in
+                                      enumerate(zip(r, widths))).rstrip())
+    return "\n".join(lines)
