@@ -8,6 +8,7 @@ so names resolve from a checkout and after ``pip install .`` alike.
 from __future__ import annotations
 
 import tomllib
+from importlib import resources
 from pathlib import Path
 
 from ._schema import shown, shown_text
@@ -62,3 +63,16 @@ def read_toml(path: Path, error: type[MavctlError]) -> dict:
         raise error(f"{shown_text(path)}: not valid TOML: {shown_text(exc)}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"{shown_text(path)}: cannot read file: {shown_text(exc)}") from None
+
+
+def read_toml_or_packaged(path: str | Path | None, packaged: str, label: str,
+                          error: type[MavctlError]) -> tuple[dict, str]:
+    """(parsed TOML, its name for messages): the file ``path``, or (``path`` None) the file
+    ``packaged`` shipped in ``mavctl/data``, named ``label`` in messages (e.g. "<default scenarios>")."""
+    if path is None:
+        with resources.as_file(resources.files("mavctl.data").joinpath(packaged)) as p:
+            return read_toml(Path(p), error), label
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{shown_text(p)}: no such file")
+    return read_toml(p, error), str(p)

@@ -119,7 +119,7 @@ def _add_verify(sub) -> None:
                    help="state measurement noise, std as a fraction of each state's scale (finite, >= 0; "
                         "default 0)")
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
-                   help="random seed of the sensor noise, 0 … 2**32-1 (default 0)")
+                   help="random seed of the sensor noise (and of the performance Monte Carlo), 0 … 2**32-1 (default 0)")
     p.add_argument("--no-margins", action="store_true", help="skip the loop margins")
     p.add_argument("--monte-carlo", type=integer(0, MAX_SAMPLES), default=0, metavar="N",
                    help=f"Monte Carlo samples over parameter uncertainty, 0 … {MAX_SAMPLES} (default 0: none)")

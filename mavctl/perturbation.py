@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -320,14 +319,8 @@ def load_perturbation(path: str | Path | Perturbation | None = None) -> Perturba
     """A perturbation table from a file, or the one shipped in the package (``None``)."""
     if isinstance(path, Perturbation):
         return path
-    if path is None:
-        text = resources.files("mavctl.data").joinpath(DEFAULT_PERTURBATION)
-        with resources.as_file(text) as p:
-            return parse_perturbation(_files.read_toml(Path(p), SpecFileError), "<default perturbation>")
-    p = Path(path)
-    if not p.is_file():
-        raise SpecFileError(f"{p}: no such file")
-    return parse_perturbation(_files.read_toml(p, SpecFileError), p)
+    data, where = _files.read_toml_or_packaged(path, DEFAULT_PERTURBATION, "<default perturbation>", SpecFileError)
+    return parse_perturbation(data, where)
 
 
 # -- draws ---------------------------------------------------------------------------------

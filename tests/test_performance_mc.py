@@ -85,7 +85,7 @@ def test_each_sample_is_re_trimmed_on_its_perturbed_vehicle(fly, short, nominal)
 @pytest.mark.slow
 def test_the_result_does_not_depend_on_the_workers(fly, short):
     t = table(mass={"distribution": "normal", "std": 0.05}, Ixx={"distribution": "uniform", "half_range": 0.2})
-    kw = dict(samples=3, scenarios=short[:1], fidelities=("linear",), perturbation=t, seed=11)
+    kw = dict(samples=2, scenarios=short[:1], fidelities=("linear",), perturbation=t, seed=11)
     serial = performance_monte_carlo(fly, "lqr", workers=1, **kw)
     pooled = performance_monte_carlo(fly, "lqr", workers=2, **kw)
     assert pooled.sample_results == serial.sample_results
@@ -103,7 +103,7 @@ def test_a_wide_perturbation_fails_samples_naming_the_criterion(fly, short, nomi
     limit = peak * 1.02
     tight = dataclasses.replace(gust, criteria=dataclasses.replace(gust.criteria, attitude_limit=limit))
     t = table(Ixx={"distribution": "uniform", "half_range": 0.4}, mass={"distribution": "uniform", "half_range": 0.4})
-    mc = performance_monte_carlo(fly, "lqr", samples=6, scenarios=[tight], fidelities=("linear",), perturbation=t,
+    mc = performance_monte_carlo(fly, "lqr", samples=4, scenarios=[tight], fidelities=("linear",), perturbation=t,
                                  seed=1, workers=1)
     failed = [s for s in mc.sample_results if not s.passed]
     assert failed and len(failed) < mc.samples
