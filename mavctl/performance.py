@@ -41,9 +41,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import pickle
-import typing
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -51,15 +48,16 @@ import numpy as np
 from tqdm import tqdm
 
 from . import __version__
-from .closed_loop import SimulationOptions, simulate
-from .controllers import Controller, ControllerSpec, design_for, load_spec
-from .errors import ArgumentError, MavctlError
-from .metrics import Metrics, compute_metrics, verdict
-from .perturbation import QUANTITIES, Perturbation, draw, in_file_units, load_perturbation, perturbed_vehicle
-from .plant import Plant, build_plant
+from .closed_loop import SimulationOptions
+from .controllers import ControllerSpec, load_spec
+from .errors import ArgumentError
+from .metrics import Metrics
+from .performance_sample import (Campaign, PerformanceSample, SampleRun, map_samples, metric_fields,
+                                 nominal_controller, sample_performance)
+from .perturbation import QUANTITIES, Perturbation, draw, load_perturbation
 from .robustness import check_samples
 from .scenarios import Scenario, load_scenarios
-from .scheduler import check_scheduler, distributed_module, scheduler_security
+from .scheduler import check_scheduler
 from .signals import FIDELITIES
 from .vehicle import Vehicle, load_vehicle
 
@@ -83,14 +81,6 @@ _SHOWN: dict[str, tuple[str, float]] = {
 _NONE_IS_INFINITE = ("settling_beats", "settling_time")
 
 
-def metric_fields() -> tuple[str, ...]:
-    """The float fields of :class:`~mavctl.metrics.Metrics` (optional ones included), in order."""
-    hints = typing.get_type_hints(Metrics)
-    return tuple(f.name for f in dataclasses.fields(Metrics)
-                 if hints[f.name] is float or (float in typing.get_args(hints[f.name])
-                                               and bool not in typing.get_args(hints[f.name])))
-
-
 # -- results -------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -108,56 +98,6 @@ class MetricDistribution:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
-
-
-@dataclass(frozen=True)
-class SampleRun:
-    """One run of a sample: its verdict and metrics (None if the run raised an error)."""
-
-    scenario: str
-    fidelity: str
-    passed: bool
-    failures: tuple[str, ...]
-    metrics: Metrics | None
-
-
-@dataclass(frozen=True)
-class PerformanceSample:
-    """One perturbed vehicle.
-
-    index : the sample's number (its draw comes from ``default_rng([seed, index])``)
-    parameters : (quantity, value in the unit of :data:`mavctl.perturbation.QUANTITIES`) per quantity
-    passed : every run passed;  failures : "scenario@fidelity: message" per failed criterion,
-        or "vehicle: …", "trim: …", "design: …" when the sample could not be built
-    trim_value : the perturbed vehicle's trimmed trim variable, SI (rad or Hz; None if not trimmed)
-    peak_attitude_ratio : largest peak attitude ÷ the scenario's attitude limit over its runs [-]
-        (∞ if the sample could not be built)
-    runs : its runs (empty if it could not be built)
-    """
-
-    index: int
-    parameters: tuple[tuple[str, float], ...]
-    passed: bool
-    failures: tuple[str, ...]
-    trim_value: float | None = None
-    peak_attitude_ratio: float = math.inf
-    runs: tuple[SampleRun, ...] = ()
-
-    @property
-    def built(self) -> bool:
-        return bool(self.runs)
-
-    @property
-    def failing_runs(self) -> int:
-        return sum(not r.passed for r in self.runs) if self.runs else math.inf
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"index": self.index, "parameters": dict(self.parameters), "passed": self.passed,
-                "failures": list(self.failures), "trim_value": self.trim_value,
-                "peak_attitude_ratio": self.peak_attitude_ratio,
-                "runs": [{"scenario": r.scenario, "fidelity": r.fidelity, "passed": r.passed,
-                          "failures": list(r.failures), "metrics": None if r.metrics is None else
-                          {k: getattr(r.metrics, k) for k in metric_fields()}} for r in self.runs]}
 
 
 _HEADER = ["scenario", "fidelity", "metric", "unit", "median", "p5", "p95", "worst"]
@@ -209,114 +149,6 @@ def _cell(x: float) -> str:
     if not math.isfinite(x):
         return "inf" if x > 0 else ("-inf" if x < 0 else "n/a")
     return f"{x:.4g}"
-
-
-# -- one sample ----------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class _Campaign:
-    """What a worker needs for a sample (small, picklable: no CasADi objects)."""
-
-    vehicle: Vehicle
-    spec: ControllerSpec
-    scenarios: tuple[Scenario, ...]
-    fidelities: tuple[str, ...]
-    redesign: bool
-    options: SimulationOptions
-
-
-class _Retimed:
-    """The nominal controller flying another plant: it samples every ``sample_wingbeats`` beats
-    of that plant (its clock is the wingbeat), so its ``dt`` follows the plant's beat."""
-
-    def __init__(self, controller: Controller, plant: Plant):
-        self._law, self.inputs, self.name = controller, controller.inputs, controller.name
-        self.dt = None if controller.dt is None else controller.sample_wingbeats * plant.dt
-
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        return self._law.step(x, reference)
-
-    def reset(self) -> None:
-        self._law.reset()
-
-    @property
-    def fallback_counts(self) -> dict[str, int]:
-        return self._law.fallback_counts
-
-
-_NOMINAL: dict[bytes, Controller] = {}
-
-
-def _nominal(campaign: _Campaign) -> Controller:
-    """The spec designed on the nominal vehicle, once per process."""
-    key = pickle.dumps((campaign.vehicle, campaign.spec))
-    if key not in _NOMINAL:
-        _NOMINAL[key] = design_for(campaign.vehicle, campaign.spec)
-    return _NOMINAL[key]
-
-
-def _failed(index: int, parameters, stage: str, exc: Exception, trim_value: float | None = None) -> PerformanceSample:
-    reason = str(exc) if isinstance(exc, MavctlError) else f"{type(exc).__name__}: {exc}"
-    return PerformanceSample(index=index, parameters=in_file_units(parameters), passed=False,
-                             failures=(f"{stage}: {reason}",), trim_value=trim_value)
-
-
-def _run(law: Any, plant: Plant, scenario: Scenario, fidelity: str, options: SimulationOptions) -> SampleRun:
-    try:
-        run = simulate(law, scenario, fidelity, plant=plant, options=options)
-        metrics = compute_metrics(run, plant)
-    except MavctlError as exc:
-        return SampleRun(scenario.name, fidelity, False, (f"error: {exc}",), None)
-    v = verdict(metrics, run)
-    return SampleRun(scenario.name, fidelity, v.passed, tuple(v.failures), metrics)
-
-
-def sample_performance(campaign: _Campaign, index: int, parameters: tuple[tuple[str, float], ...]) -> PerformanceSample:
-    """Build, (re)design and fly one sample (``parameters``: quantity, value SI)."""
-    try:
-        vehicle = perturbed_vehicle(campaign.vehicle, parameters)
-    except Exception as exc:  # noqa: BLE001 - a sample that cannot be built fails, never the campaign
-        return _failed(index, parameters, "vehicle", exc)
-    nominal = None if campaign.redesign else _nominal(campaign)
-    try:
-        plant = (build_plant(vehicle, method=campaign.spec.plant_method) if campaign.redesign else
-                 build_plant(vehicle, method=nominal.plant.method, inputs=nominal.plant.inputs))
-    except Exception as exc:  # noqa: BLE001
-        return _failed(index, parameters, "trim", exc)
-    try:
-        law = design_for(vehicle, campaign.spec, plant=plant) if campaign.redesign else _Retimed(nominal, plant)
-    except Exception as exc:  # noqa: BLE001
-        return _failed(index, parameters, "design", exc, plant.trim.value)
-    runs = tuple(_run(law, plant, s, f, campaign.options) for s in campaign.scenarios for f in campaign.fidelities)
-    failures = tuple(f"{r.scenario}@{r.fidelity}: {msg}" for r in runs for msg in r.failures)
-    limits = {s.name: s.criteria.attitude_limit for s in campaign.scenarios}
-    ratio = max((r.metrics.peak_attitude / limits[r.scenario] if r.metrics is not None else math.inf) for r in runs)
-    return PerformanceSample(index=index, parameters=in_file_units(parameters), passed=not failures, failures=failures,
-                             trim_value=plant.trim.value, peak_attitude_ratio=float(ratio), runs=runs)
-
-
-def _job(args: tuple[_Campaign, int, tuple[tuple[str, float], ...]]) -> PerformanceSample:
-    return sample_performance(*args)
-
-
-def _map_samples(jobs: list, workers: int, scheduler: str | None, advance: Callable[[], None]) -> list:
-    """The samples of ``jobs``, in order: here, in a local pool of ``workers``, or on a Dask cluster."""
-    if scheduler is not None:
-        client = distributed_module().Client(scheduler, security=scheduler_security(scheduler))
-        try:
-            futures = client.map(_job, jobs, pure=False)
-            return [_advanced(f.result(), advance) for f in futures]
-        finally:
-            client.close()
-    if workers <= 1 or len(jobs) <= 1:
-        return [_advanced(_job(j), advance) for j in jobs]
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        return [_advanced(s, advance) for s in pool.map(_job, jobs)]
-
-
-def _advanced(sample: PerformanceSample, advance: Callable[[], None]) -> PerformanceSample:
-    advance()
-    return sample
 
 
 # -- the campaign --------------------------------------------------------------------------
@@ -416,10 +248,10 @@ def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, 
     workers = _workers(workers)
     if scheduler is not None:
         check_scheduler(scheduler)
-    campaign = _Campaign(vehicle=nominal_vehicle, spec=spec, scenarios=chosen, fidelities=fidelities,
+    campaign = Campaign(vehicle=nominal_vehicle, spec=spec, scenarios=chosen, fidelities=fidelities,
                          redesign=bool(redesign), options=options)
     if not redesign:
-        _nominal(campaign)   # a spec that cannot be designed on the nominal vehicle: one error, before any sample
+        nominal_controller(campaign)   # a spec that cannot be designed on the nominal vehicle: one error, before any sample
     jobs = [(campaign, i, draw(table, nominal_vehicle, int(seed), i)) for i in range(samples)]
     bar = tqdm(total=samples, desc=f"performance Monte Carlo {nominal_vehicle.name}/{spec.name}",
                unit="sample") if progress is True else None
@@ -433,7 +265,7 @@ def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, 
             progress(done[0], samples)
 
     try:
-        results = _map_samples(jobs, workers, scheduler, advance)
+        results = map_samples(jobs, workers, scheduler, advance)
     finally:
         if bar is not None:
             bar.close()
