@@ -83,7 +83,7 @@ def test_each_sample_is_re_trimmed_on_its_perturbed_vehicle(fly, short, nominal)
 
 
 @pytest.mark.slow
-def test_the_result_does_not_depend_on_the_workers(fly, short):
+def test_the_result_does_not_depend_on_the_workers_local_or_dask(fly, short):
     t = table(mass={"distribution": "normal", "std": 0.05}, Ixx={"distribution": "uniform", "half_range": 0.2})
     kw = dict(samples=2, scenarios=short[:1], fidelities=("linear",), perturbation=t, seed=11)
     serial = performance_monte_carlo(fly, "lqr", workers=1, **kw)
@@ -91,6 +91,12 @@ def test_the_result_does_not_depend_on_the_workers(fly, short):
     assert pooled.sample_results == serial.sample_results
     assert pooled.distributions == serial.distributions and pooled.worst == serial.worst
     assert pooled.to_dict() == serial.to_dict()
+    # Dask's worker processes are fresh interpreters: they rebuild the nominal controller themselves
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        remote = performance_monte_carlo(fly, "lqr", scheduler=cluster.scheduler_address, **kw)
+    assert remote.to_dict() == serial.to_dict()
 
 
 @pytest.mark.slow
