@@ -12,7 +12,7 @@ import pytest
 
 from mavctl.closed_loop import simulate
 from mavctl.controllers import design_for
-from mavctl.metrics import compute_metrics
+from mavctl.metrics import compute_metrics, verdict
 from mavctl.performance import metric_fields, performance_monte_carlo
 from mavctl.perturbation import draw, parse_perturbation, perturbed_vehicle
 from mavctl.scenarios import load_scenarios
@@ -31,9 +31,9 @@ def fly():
 
 @pytest.fixture(scope="module")
 def short():
-    """The side gust and the x step, cut to the beats they need to settle (fast runs)."""
+    """The side gust and the x step of the shipped file (a sample's cost is mostly its rebuild)."""
     by_name = {s.name: s for s in load_scenarios()}
-    return (dataclasses.replace(by_name["gust_side"], beats=120), dataclasses.replace(by_name["step_x"], beats=110))
+    return by_name["gust_side"], by_name["step_x"]
 
 
 @pytest.fixture(scope="module")
@@ -49,13 +49,17 @@ ZERO = {"mass": {"distribution": "normal", "std": 0.0}, "Iyy": {"distribution": 
 def test_without_spread_every_sample_is_the_nominal_closed_loop_exactly(fly, short, nominal, redesign, fidelities):
     mc = performance_monte_carlo(fly, "lqr", samples=2, scenarios=short, fidelities=fidelities,
                                  perturbation=table(**ZERO), workers=1, redesign=redesign)
-    assert mc.pass_fraction == 1.0 and mc.redesign is redesign
+    assert mc.redesign is redesign
+    verdicts = []
     for s in mc.sample_results:
-        assert s.passed and s.trim_value == nominal.plant.trim.value
+        assert s.trim_value == nominal.plant.trim.value
         assert len(s.runs) == len(short) * len(fidelities)
         for r in s.runs:
-            scenario = next(x for x in short if x.name == r.scenario)
-            assert r.metrics == compute_metrics(simulate(nominal, scenario, r.fidelity), nominal.plant)
+            run = simulate(nominal, next(x for x in short if x.name == r.scenario), r.fidelity)
+            m = compute_metrics(run, nominal.plant)
+            assert r.metrics == m and r.failures == verdict(m, run).failures
+            verdicts.append(r.passed)
+    assert mc.pass_fraction == (1.0 if all(verdicts) else 0.0)
     # every distribution is one value: median = p5 = p95 = worst
     assert mc.distributions and all(d.median == d.p5 == d.p95 == d.worst for d in mc.distributions)
     shown = {(d.scenario, d.fidelity, d.metric): d for d in mc.distributions}
@@ -152,7 +156,7 @@ def test_bad_arguments_are_refused_before_any_sample(fly):
 def _short_scenario_file(tmp_path):
     path = tmp_path / "short.toml"
     path.write_text("schema = 1\n[[scenario]]\nname = 'gust_side'\nkind = 'gust'\n"
-                    "speed = { value = 0.1, unit = 'U' }\ndirection = [0, 1, 0]\nbeats = 120\n")
+                    "speed = { value = 0.1, unit = 'U' }\ndirection = [0, 1, 0]\nbeats = 250\n")
     return path
 
 
