@@ -158,6 +158,7 @@ def _implementation(args: argparse.Namespace) -> str | None:
 def cmd_verify(args: argparse.Namespace) -> int:
     from .closed_loop import SimulationOptions
     from .controllers import design_for
+    from .performance import format_performance
     from .verify import check_timeseries_directory, verify, write_timeseries
 
     fidelities = parse_fidelities(args.fidelity)
@@ -167,6 +168,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if args.timeseries is not None:
         check_timeseries_directory(args.timeseries)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
+    performance = _performance_campaign(args, scenarios, options)  # checked here, run after the verification
     controller = law = design_for(args.plant, args.spec)
     if export_dir is not None:
         from .sil import load
@@ -181,6 +183,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
         differences = compare(controller, law, scenarios, fidelities, options)
     agree = differences is None or all(d.agrees for d in differences)
+    campaign = performance() if performance else None
     if args.timeseries is not None:
         write_timeseries(result, args.timeseries)
     if args.json:
@@ -188,12 +191,42 @@ def cmd_verify(args: argparse.Namespace) -> int:
         data["implementation"] = "python" if export_dir is None else "c"
         if differences is not None:
             data["implementation_comparison"] = [d.to_dict() for d in differences]
+        if campaign is not None:
+            data["performance_monte_carlo"] = campaign.to_dict()
         print_json(data)
     else:
         print(format_verification(result))
         if differences is not None:
             print("\n" + format_implementation_comparison(differences))
+        if campaign is not None:
+            print("\n" + format_performance(campaign))
     return 0 if result.passed and agree else 1
+
+
+def _performance_campaign(args: argparse.Namespace, scenarios, options):
+    """``--performance-samples N [--perturbation FILE] [--redesign]``: the Monte Carlo on performance
+    (:func:`mavctl.performance.performance_monte_carlo`) as a function to call after the verification,
+    its table and scenarios checked now, before any compute; None without it.  Its scenarios: the
+    ``--scenario`` ones, else the default gusts and x step of the scenario file; its fidelities:
+    ``--fidelity`` unless all, else linear and averaged; its seed ``--seed``."""
+    if not args.performance_samples:
+        if args.perturbation is not None or args.redesign:
+            raise ArgumentError("--perturbation and --redesign go with --performance-samples N")
+        return None
+    from .performance import DEFAULT_FIDELITIES, DEFAULT_SCENARIOS, performance_monte_carlo
+    from .perturbation import load_perturbation
+
+    table = load_perturbation(args.perturbation)
+    table.check(load_vehicle(args.plant))
+    chosen = scenarios if args.scenario else [s for s in scenarios if s.name in DEFAULT_SCENARIOS]
+    if not chosen:
+        raise ArgumentError(f"--performance-samples: the scenario file has none of {', '.join(DEFAULT_SCENARIOS)}; "
+                            "choose its scenarios with --scenario NAME")
+    fidelities = DEFAULT_FIDELITIES if args.fidelity == "all" else parse_fidelities(args.fidelity)
+    return lambda: performance_monte_carlo(args.plant, args.spec, args.performance_samples, chosen, fidelities, table,
+                                           seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                                           progress=not args.json and sys.stderr.isatty(),
+                                           redesign=args.redesign, options=options)
 
 
 # -- report ---------------------------------------------------------------------------

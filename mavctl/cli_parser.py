@@ -119,7 +119,7 @@ def _add_verify(sub) -> None:
                    help="state measurement noise, std as a fraction of each state's scale (finite, >= 0; "
                         "default 0)")
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0,
-                   help="random seed of the sensor noise, 0 … 2**32-1 (default 0)")
+                   help="random seed of the sensor noise (and of the performance Monte Carlo), 0 … 2**32-1 (default 0)")
     p.add_argument("--no-margins", action="store_true", help="skip the loop margins")
     p.add_argument("--monte-carlo", type=integer(0, MAX_SAMPLES), default=0, metavar="N",
                    help=f"Monte Carlo samples over parameter uncertainty, 0 … {MAX_SAMPLES} (default 0: none)")
@@ -143,6 +143,17 @@ def _add_verify(sub) -> None:
     p.add_argument("--timeseries", default=None, metavar="DIR",
                    help="write each run's time series to DIR (created if missing) as <scenario>__<fidelity>.npz: "
                         "t, beats, x, x_mean, u, u_command, wind, reference, saturated, names and units")
+    # -- Monte Carlo on performance (mavctl.performance) --
+    p.add_argument("--performance-samples", type=integer(0, MAX_SAMPLES), default=0, metavar="N",
+                   help=f"after the verification, a Monte Carlo on performance: N perturbed vehicles, each re-trimmed "
+                        f"and flown through the gusts and the x step (or the --scenario ones) at the linear and "
+                        f"averaged fidelities (or --fidelity), 0 … {MAX_SAMPLES} (default 0: none)")
+    p.add_argument("--perturbation", default=None, metavar="FILE",
+                   help="perturbation table (TOML) of the performance Monte Carlo (default: the one shipped)")
+    p.add_argument("--redesign", action="store_true",
+                   help="performance Monte Carlo: design the spec anew on each sample (default: the controller "
+                        "designed on the nominal vehicle flies every sample)")
+    # -- end Monte Carlo on performance --
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_verify)
 

@@ -28,6 +28,7 @@ from .envelope import envelope as gust_envelope
 from .errors import ArgumentError, MavctlError
 from .floquet import FloquetAnalysis, floquet_analysis
 from .frequency import FrequencyEvidence, frequency_evidence
+from .performance import PerformanceMonteCarlo, performance_monte_carlo
 from .plant import Plant, build_plant
 from .provenance import Provenance, provenance
 from .scenarios import (DEFAULT_SCENARIOS, GustScenario, PositionStepScenario, Scenario, TurbulenceScenario,
@@ -183,10 +184,6 @@ def _performance(v: Vehicle, spec: str, samples: int, fidelities: Sequence[str],
                  workers: int | None, scheduler: str | None) -> tuple[Any, str]:
     if samples == 0:
         return None, "Monte Carlo on performance: off (0 samples)."
-    try:
-        from .performance import performance_monte_carlo
-    except ImportError:
-        return None, "Monte Carlo on performance: not available in this mavctl build."
     fids = tuple(f for f in PERFORMANCE_FIDELITIES if f in fidelities) or ("linear",)
     try:
         return performance_monte_carlo(v, spec, samples, fidelities=fids, perturbation=perturbation, seed=seed,
