@@ -28,7 +28,7 @@ from .envelope import envelope as gust_envelope
 from .errors import ArgumentError, MavctlError
 from .floquet import FloquetAnalysis, floquet_analysis
 from .frequency import FrequencyEvidence, frequency_evidence
-from .performance import PerformanceMonteCarlo, performance_monte_carlo
+from .performance import performance_monte_carlo
 from .plant import Plant, build_plant
 from .provenance import Provenance, provenance
 from .scenarios import (DEFAULT_SCENARIOS, GustScenario, PositionStepScenario, Scenario, TurbulenceScenario,

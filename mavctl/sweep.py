@@ -17,7 +17,6 @@ Designs that cannot trim are reported per design (``trim_problem``), never fatal
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -28,7 +27,7 @@ from .controllers.spec import load_spec
 from .plant import MIXER
 from .errors import ArgumentError, MavctlError
 from .scenarios import load_scenarios
-from .scheduler import distributed_module, scheduler_security
+from .jobs import Executor
 from .signals import METHODS
 from .sweep_spec import SweepSpec, sample
 
@@ -123,14 +122,8 @@ def run_sweep(spec: SweepSpec, method: str = "analytical", workers: int = 1, sch
 # -- jobs ------------------------------------------------------------------------------------
 
 def _map(fn, jobs: list, workers: int, scheduler: str | None) -> list:
-    """``[fn(j) for j in jobs]``: in this process, a local pool, or on the Dask cluster at ``scheduler``."""
-    if scheduler is not None:
-        with distributed_module().Client(scheduler, security=scheduler_security(scheduler)) as client:
-            return client.gather(client.map(fn, jobs, pure=False))
-    if workers == 1 or len(jobs) == 1:
-        return [fn(j) for j in jobs]
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        return list(pool.map(fn, jobs))
+    """``fn`` over ``jobs`` in order, on the job graph's executor (:class:`mavctl.jobs.Executor`)."""
+    return Executor(workers=workers, scheduler=scheduler, progress=False).map(fn, jobs, desc="sweep")
 
 
 def _with_trim(spec: SweepSpec, d: batch.Designs) -> batch.Designs:
