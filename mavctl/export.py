@@ -160,6 +160,9 @@ def _law(controller: Controller) -> dict[str, Any]:
                        "[min, max] of its input",
         "saturation": "the command is not clipped by the law; the actuators clip it to [min, max] and "
                       "to rate * sample_time from the previous applied input (rate null: no rate limit)",
+        "reference_filter": {"alpha": controller.reference_filter_gain,
+                             "update": "x_ref_f += alpha * (x_ref - x_ref_f) each sample, psi_b along the wrapped "
+                                       "difference; x_ref_f = 0 after reset; the law uses x_ref_f (alpha 1: none)"},
     }
 
 

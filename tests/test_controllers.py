@@ -11,6 +11,7 @@ stored output.  Each vehicle is built and trimmed once per module (~2 s each).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import math
 
 import numpy as np
@@ -21,6 +22,8 @@ from scipy.optimize import linear_sum_assignment
 from mavctl.controllers import bundled_specs, design, load_spec
 from mavctl.controllers.base import bryson_weights
 from mavctl.controllers.lqr import lqr_gain
+
+ROOT_SPECS = Path(__file__).resolve().parents[1] / "controllers"
 from mavctl.controllers.pole_placement import target_poles
 from mavctl.controllers.spec import parse_spec
 from mavctl.errors import ArgumentError, NotStabilizableError, SpecFileError
@@ -505,3 +508,41 @@ def test_design_cli_bad_spec(tmp_path, kind):
     assert proc.stdout == ""
     if kind == "malformed":
         assert "colour" in lines[0]
+
+
+# -- the reference filter (reference_filter_wingbeats) -----------------------------------------
+
+def test_the_reference_filter_is_a_first_order_lag_of_the_command():
+    """r_f after k samples of a unit step is 1 − (1 − α)^k with α = 1 − exp(−T/τ): the sampled
+    first-order response; the heading follows the wrapped difference; reset starts it at the origin."""
+    import dataclasses
+    import math
+
+    from mavctl.controllers import design_for
+    from mavctl.controllers.spec import load_spec
+    from mavctl.signals import STATE_INDEX
+
+    c = design_for("fruit_fly", dataclasses.replace(load_spec("lqr"), reference_filter_wingbeats=10.0))
+    alpha = c.reference_filter_gain
+    assert alpha == pytest.approx(1 - math.exp(-1 / 10), rel=1e-15)
+    ref = np.zeros(12)
+    ref[STATE_INDEX["x"]] = 1e-3
+    ref[STATE_INDEX["psi_b"]] = math.pi - 0.1          # the filter turns the short way round
+    seen = [c._filtered_reference(ref).copy() for _ in range(30)]
+    k = np.arange(1, 31)
+    np.testing.assert_allclose([s[STATE_INDEX["x"]] for s in seen], 1e-3 * (1 - (1 - alpha) ** k), rtol=1e-12)
+    assert all(0 < s[STATE_INDEX["psi_b"]] < math.pi for s in seen)
+    c.reset()
+    np.testing.assert_allclose(c._filtered_reference(ref)[STATE_INDEX["x"]], alpha * 1e-3, rtol=1e-15)
+    assert design_for("fruit_fly", "lqr").reference_filter_gain == 1.0   # no filter: the reference as given
+
+
+def test_mpc_specs_refuse_a_reference_filter(tmp_path):
+    from mavctl.controllers.spec import load_spec
+    from mavctl.errors import SpecFileError
+
+    text = (ROOT_SPECS / "mpc.toml").read_text().replace("integral_action = true", "integral_action = true\nreference_filter_wingbeats = 5")
+    path = tmp_path / "mpc_filtered.toml"
+    path.write_text(text)
+    with pytest.raises(SpecFileError, match="reference_filter_wingbeats: mpc previews the reference"):
+        load_spec(path)

@@ -33,7 +33,8 @@ def _cases(specs):
 
 
 @pytest.mark.parametrize("species, spec, fidelity", list(_cases((
-    ("lqr", ("linear", "averaged", "resolved")), ("mpc", ("linear", "averaged")), ("nmpc", ("linear", "averaged"))))))
+    ("lqr", ("linear", "averaged", "resolved")), ("pole_placement", ("linear", "averaged")),
+    ("mpc", ("linear", "averaged")), ("nmpc", ("linear", "averaged"))))))
 def test_default_controllers_pass_steps_and_gusts(controllers, default_scenarios, species, spec, fidelity):
     c = controllers(species, spec)
     result = verify(c, [default_scenarios[n] for n in STEPS_AND_GUSTS], [fidelity], margins=False)
@@ -65,19 +66,25 @@ def test_the_floquet_design_meets_the_hawkmoths_resolved_sideways_step(default_s
     assert r.metrics.overshoot < default_scenarios["step_y"].criteria.overshoot_limit
 
 
-@pytest.mark.parametrize("species, spec, fidelity", list(_cases((("pole_placement", ("linear", "averaged")),))))
-def test_pole_placement_fails_only_overshoot_and_settling_time(controllers, default_scenarios, species, spec,
-                                                               fidelity):
+def test_without_its_reference_filter_pole_placement_overshoots_the_steps(default_scenarios):
     """The pole-placement spec integrates the position error with real poles close to the position
-    poles: its steps overshoot 22–47% and its gusts settle in up to 129 beats (README, "Default
-    criteria"). It stabilises every run and meets every other criterion."""
-    c = controllers(species, spec)
-    result = verify(c, [default_scenarios[n] for n in STEPS_AND_GUSTS], [fidelity], margins=False)
-    failed = {f.criterion for r in result.runs for f in r.failures}
-    assert not result.passed and "overshoot_limit" in failed and failed <= {"overshoot_limit", "settle_wingbeats"}
-    for r in result.runs:
-        assert not r.metrics.diverged and r.metrics.settling_beats is not None
-        assert_saturation_respected(r.run, c.plant)
+    poles: a raw step overshoots ~30% (fails overshoot_limit); its 20-beat reference filter keeps it
+    under 25% with the same closed-loop poles."""
+    import dataclasses
+
+    from mavctl.controllers import design_for
+    from mavctl.controllers.spec import load_spec
+
+    spec = load_spec("pole_placement")
+    assert spec.reference_filter_wingbeats == 20
+    filtered = design_for("fruit_fly", spec)
+    raw = design_for("fruit_fly", dataclasses.replace(spec, reference_filter_wingbeats=0.0))
+    np.testing.assert_array_equal(raw.closed_loop_eigenvalues, filtered.closed_loop_eigenvalues)
+    step = default_scenarios["step_x"]
+    (r_raw,) = verify(raw, [step], ["linear"], margins=False).runs
+    (r_filtered,) = verify(filtered, [step], ["linear"], margins=False).runs
+    assert "overshoot_limit" in {f.criterion for f in r_raw.failures}
+    assert r_filtered.passed and r_filtered.metrics.overshoot < step.criteria.overshoot_limit < r_raw.metrics.overshoot
 
 
 @pytest.mark.parametrize("fidelity", ["linear", pytest.param("averaged", marks=pytest.mark.slow)])

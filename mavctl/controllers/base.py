@@ -315,6 +315,7 @@ class Controller:
     def reset(self) -> None:
         """Clear internal state (integrators, warm starts, previous input)."""
         self._xi = np.zeros(len(INTEGRATED))
+        self._reference = np.zeros(len(STATES))
         self._fallback_kinds: dict[str, int] = {}
         self._state_scales = state_scales(self.plant.vehicle, self.plant.flap_frequency)
 
@@ -324,19 +325,45 @@ class Controller:
         heading frame (Rz(−ψ_b)) and the heading error wrapped to (−π, π], so the law —
         linearized about ψ_b = 0 — means the same at any heading; with the integrators ``xi``
         (default: the controller's) appended under integral action."""
-        x = np.asarray(x, dtype=float)
-        ref = np.zeros(len(STATES)) if reference is None else np.asarray(reference, dtype=float)
-        for what, v in (("state", x), ("reference", ref)):
-            if v.shape != (len(STATES),):
-                raise ArgumentError(f"{what} must have {len(STATES)} entries ({' '.join(STATES)}), got shape {v.shape}")
-            problem = state_problem(v, self._state_scales)
-            if problem:
-                raise ArgumentError(f"controller {self.name!r}: {what} {problem}: a controller takes finite states "
-                                    f"within {STATE_LIMIT:g} × their scales")
+        x = self._checked("state", x)
+        ref = np.zeros(len(STATES)) if reference is None else self._checked("reference", reference)
         e = x - ref
         e[_IPSI] = wrap_angle(e[_IPSI])
         e[_IX], e[_IY] = to_heading_frame(e[_IX], e[_IY], x[_IPSI])
         return np.concatenate([e, self._xi if xi is None else xi]) if self.integral else e
+
+    def _checked(self, what: str, v: Any) -> np.ndarray:
+        """``v`` as a 12-state vector, or a one-line error: a controller takes finite states within
+        :data:`STATE_LIMIT` × their scales."""
+        v = np.asarray(v, dtype=float)
+        if v.shape != (len(STATES),):
+            raise ArgumentError(f"{what} must have {len(STATES)} entries ({' '.join(STATES)}), got shape {v.shape}")
+        problem = state_problem(v, self._state_scales)
+        if problem:
+            raise ArgumentError(f"controller {self.name!r}: {what} {problem}: a controller takes finite states "
+                                f"within {STATE_LIMIT:g} × their scales")
+        return v
+
+    @property
+    def reference_filter_gain(self) -> float:
+        """α of the spec's first-order reference filter, r_f ← r_f + α (r − r_f) once per sample
+        (α = 1 − exp(−T/τ), τ = ``reference_filter_wingbeats`` beats); 1: no filter."""
+        beats = getattr(self.spec, "reference_filter_wingbeats", 0.0) if self.spec is not None else 0.0
+        if not beats:
+            return 1.0
+        return -math.expm1(-self.sample_time / (beats / self.plant.flap_frequency))
+
+    def _filtered_reference(self, reference: np.ndarray | None) -> np.ndarray | None:
+        """The reference the law acts on: through the spec's reference filter (from the hover at
+        the origin after :meth:`reset`; the heading along the wrapped difference), else as given."""
+        alpha = self.reference_filter_gain
+        if alpha == 1.0:
+            return reference
+        r = np.zeros(len(STATES)) if reference is None else self._checked("reference", reference)
+        d = r - self._reference
+        d[_IPSI] = wrap_angle(d[_IPSI])
+        self._reference = self._reference + alpha * d
+        return self._reference
 
     def _advance_integrators(self, e: np.ndarray, u: np.ndarray | None = None) -> None:
         """Integrate the position error — unless ``u`` is outside the actuator range
@@ -351,7 +378,7 @@ class Controller:
 
     def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         """Input perturbations for state perturbation ``x`` (and reference state) [SI]."""
-        e = self._augmented_error(x, reference)
+        e = self._augmented_error(x, self._filtered_reference(reference))
         u = -self.K @ e
         self._advance_integrators(e, u)
         return u

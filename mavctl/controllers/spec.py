@@ -77,6 +77,10 @@ SCHEMA: dict[str, Any] = {
                            doc="where the design plant's A comes from (floquet: the once-per-wingbeat "
                                "monodromy plant of the periodic hover)"),
     "integral_action": Bool(required=False, default=False, doc="integrate the position error (x, y, z)"),
+    "reference_filter_wingbeats": Number(required=False, default=0.0, check=in_range(0.0, 1000.0),
+                                         doc="time constant of a first-order filter on the reference, in wingbeats "
+                                             "(0: none; lqr and pole_placement): a step command is followed "
+                                             "smoothly, the closed-loop poles are unchanged"),
     "weights": Table({
         "velocity": _weight(0.1, "largest velocity excursion, × U"),
         "rate": _weight(0.05, "largest body rate, rad per wingbeat"),
@@ -242,6 +246,7 @@ class ControllerSpec:
     mpc: MPCOptions
     nmpc: NMPCOptions
     path: str | None = None
+    reference_filter_wingbeats: float = 0.0
 
     @property
     def discrete(self) -> bool:
@@ -279,6 +284,9 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
         raw["poles"] = dict(raw["poles"])
         values = raw["poles"].pop("values")
     d = Validator(path, SpecFileError).table(raw, SCHEMA)
+    if d["type"] in ("mpc", "nmpc") and d["reference_filter_wingbeats"] > 0:
+        raise SpecFileError(f"{path}: reference_filter_wingbeats: {d['type']} previews the reference over its "
+                            "horizon; a reference filter is for lqr and pole_placement (use 0)")
     if d["type"] in ("mpc", "nmpc") and d["time"] != "discrete":
         raise SpecFileError(f"{path}: time: {d['type']} works on the discrete plant; got {d['time']!r}")
     _check_design_model(d, path)
@@ -301,7 +309,7 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
                           sample_wingbeats=d["sample_wingbeats"], design_model=d["design_model"],
                           integral_action=d["integral_action"], weights=_typed(Weights, d["weights"]),
                           poles=pole_spec, mpc=_typed(MPCOptions, d["mpc"]), nmpc=_typed(NMPCOptions, d["nmpc"]),
-                          path=str(path))
+                          path=str(path), reference_filter_wingbeats=float(d["reference_filter_wingbeats"]))
 
 
 def _parse_poles(values: Any, path) -> list[complex]:
