@@ -38,7 +38,10 @@ def atan2(y, x):
 
 
 def where(cond, a, b):
-    """``a`` where ``cond`` holds, else ``b`` (both branches are evaluated)."""
+    """``a`` where ``cond`` holds, else ``b`` (both branches are evaluated; a plain bool
+    ``cond`` picks one)."""
+    if isinstance(cond, bool):
+        return a if cond else b
     if is_symbolic(cond, a, b):
         return ca.if_else(cond, a, b)
     return np.where(cond, a, b)

@@ -30,6 +30,7 @@ respect to the body velocity (stability derivatives) and to every kinematic para
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -41,7 +42,7 @@ from . import _ops
 from . import coefficients as coef
 from . import kinematics as kin
 from .errors import ArgumentError
-from .vehicle import Vehicle
+from .vehicle import Vehicle, unit_gauss_legendre
 
 #: Names of the kinematic parameter vector, in order: the flap frequency, then per wing.
 WING_PARAMETERS: tuple[str, ...] = ("stroke_amplitude", "stroke_offset", "split_cycle", "rotation_amplitude")
@@ -179,9 +180,8 @@ def _table_strips(vehicle: Vehicle, n: int) -> Strips:
 
     radius, chord = (np.asarray(a, float) for a in vehicle.chord_table)
     _area, r1, r2, r3 = chord_table_moments(radius, chord)
-    x, w = np.polynomial.legendre.leggauss(n)
-    rhat = 0.5 * (x + 1.0)
-    base = 0.5 * w * np.interp(rhat, radius, chord)
+    rhat, w = unit_gauss_legendre(n)
+    base = w * np.interp(rhat, radius, chord)
     if np.any(base <= 0):
         raise ArgumentError(f"{vehicle.name}: wing.chord_table: the chord must be > 0 inside the span "
                             f"(a strip at r/R = {rhat[np.argmin(base)]:.3g} has none)")
@@ -228,12 +228,31 @@ def strips(vehicle: Vehicle, n_strips: int) -> Strips:
 
 def wing_wrench(phase, velocity, wing: kin.WingKinematics, flap_frequency, side_sign: int,
                 radii, areas, *, wing_base_height: float, air_density: float,
-                neglect_base_translation: bool = False, force_model: str = "normal"):
+                neglect_base_translation: bool = False, force_model: str = "normal", down=None):
     """Force and moment about the CoM of one wing at phase t̂, in body axes.
+
+    ``down`` picks the half-stroke (default: the one t̂ is in; see
+    :func:`mavctl.kinematics.stroke_phase_angle`); the rest as :func:`stroke_wrench`.
+    """
+    if down is None:
+        down = phase < wing.split_cycle
+    theta = kin.stroke_phase_angle(phase, wing.split_cycle, down)
+    rate = kin.stroke_phase_rate(phase, wing.split_cycle, down)
+    return stroke_wrench(theta, rate, down, velocity, wing, flap_frequency, side_sign, radii, areas,
+                         wing_base_height=wing_base_height, air_density=air_density,
+                         neglect_base_translation=neglect_base_translation, force_model=force_model)
+
+
+def stroke_wrench(theta, theta_rate, down, velocity, wing: kin.WingKinematics, flap_frequency, side_sign: int,
+                  radii, areas, *, wing_base_height: float, air_density: float,
+                  neglect_base_translation: bool = False, force_model: str = "normal"):
+    """Force and moment about the CoM of one wing at stroke phase angle θ, in body axes.
 
     Parameters
     ----------
-    phase : t̂ ∈ [0, 1) [-]
+    theta : θ, the stroke phase angle [rad] (numbers, arrays or CasADi expressions)
+    theta_rate : dθ/dt̂ [rad per beat]
+    down : True on the downstroke, False on the upstroke (a bool, a bool array or an expression)
     velocity : 6 components (u, v, w, p, q, r) of the body relative to the air [m/s, rad/s]
     wing : WingKinematics (fields may be CasADi symbols)
     flap_frequency : n [Hz]
@@ -244,14 +263,14 @@ def wing_wrench(phase, velocity, wing: kin.WingKinematics, flap_frequency, side_
 
     Returns
     -------
-    tuple of 6 — (X, Y, Z, L, M, N) [N, N·m]; numpy arrays broadcast over ``phase``
+    tuple of 6 — (X, Y, Z, L, M, N) [N, N·m]; numpy arrays broadcast over ``theta``
     """
     u, v, w, p, q, r = velocity
     s = side_sign
-    phi = kin.stroke_angle(phase, wing)
-    phidot = kin.stroke_rate(phase, wing, flap_frequency)
-    alpha_geo = kin.angle_of_attack(phase, wing)
-    s_m = _ops.where(phase < wing.split_cycle, -1.0 + 0 * phase, 1.0 + 0 * phase)  # direction of stroke motion
+    phi = kin.stroke_angle_at(theta, wing)
+    phidot = kin.stroke_rate_at(theta, theta_rate, wing, flap_frequency)
+    alpha_geo = kin.angle_of_attack_at(theta, wing, down)
+    s_m = _ops.where(down, -1.0 + 0 * theta, 1.0 + 0 * theta)  # direction of stroke motion
     sphi, cphi = _ops.sin(phi), _ops.cos(phi)
     er = (-sphi, s * cphi, 0.0)
     ephi = (-cphi, -s * sphi, 0.0)
@@ -266,13 +285,49 @@ def wing_wrench(phase, velocity, wing: kin.WingKinematics, flap_frequency, side_
     ca_, sa_ = _ops.cos(alpha_geo), _ops.sin(alpha_geo)
     # normal direction, fixed to the chord
     en = (-sa_ * s_m * ephi[0], -sa_ * s_m * ephi[1], ca_)
-    symbolic = _ops.is_symbolic(phase, u, wing.stroke_amplitude, flap_frequency)
+    symbolic = _ops.is_symbolic(theta, u, wing.stroke_amplitude, flap_frequency)
     if symbolic:
         terms = [(float(ri), float(ai)) for ri, ai in zip(radii, areas)]
     else:
-        shape = np.shape(phase)
+        shape = np.shape(theta)
         terms = [(np.asarray(radii).reshape((-1,) + (1,) * len(shape)),
                   np.asarray(areas).reshape((-1,) + (1,) * len(shape)))]
+    if force_model == "normal":
+        return _normal_force_wrench(terms, not symbolic, phidot, ephi, er, en, (bx, by, bz), (wx, wy, wz), s_m,
+                                    alpha_geo, l1, air_density)
+    out = _lift_drag_wrench(terms, phidot, ephi, er, (bx, by, bz), (wx, wy, wz), s_m, alpha_geo, l1, air_density)
+    return tuple(np.sum(o, axis=0) for o in out) if not symbolic else tuple(out)
+
+
+def _normal_force_wrench(terms, vectorised, phidot, ephi, er, en, base, spin, s_m, alpha_geo, l1, air_density):
+    """The normal-force wrench of a wing's strips (one term per strip, or one ``vectorised``
+    term whose leading axis is the strips): every strip's force lies along the chord normal
+    e_n, so the strips add up as two sums, Σ f and Σ r·f, and F = Σf·e_n,
+    M = l1·e_z × F + Σ(r f)·(e_r × e_n)."""
+    bx, by, bz = base
+    wx, wy, wz = spin
+    along = phidot + wx * ephi[0] + wy * ephi[1]   # V_t per unit radius, less the base's part
+    bt = bx * ephi[0] + by * ephi[1]
+    total, moment = 0.0, 0.0
+    for ri, ai in terms:
+        Vt = ri * along + bt
+        Vz = bz + ri * wz
+        U2 = Vt * Vt + Vz * Vz
+        alpha = alpha_geo - _ops.atan2(Vz, s_m * Vt)
+        fn = (0.5 * air_density * ai) * U2 * coef.normal_coefficient(alpha)
+        total = total + fn
+        moment = moment + ri * fn
+    if vectorised:
+        total, moment = np.sum(total, axis=0), np.sum(moment, axis=0)
+    F = (total * en[0], total * en[1], total * en[2])
+    rxn = (er[1] * en[2] - er[2] * en[1], er[2] * en[0] - er[0] * en[2], er[0] * en[1] - er[1] * en[0])
+    return (F[0], F[1], F[2], -l1 * F[1] + moment * rxn[0], l1 * F[0] + moment * rxn[1], moment * rxn[2])
+
+
+def _lift_drag_wrench(terms, phidot, ephi, er, base, spin, s_m, alpha_geo, l1, air_density):
+    """The lift-drag wrench of a wing's strips: force about each strip's chordwise-plane velocity."""
+    bx, by, bz = base
+    wx, wy, wz = spin
     out = [0.0] * 6
     for ri, ai in terms:
         Vx = ri * phidot * ephi[0] + bx + ri * wx
@@ -283,23 +338,17 @@ def wing_wrench(phase, velocity, wing: kin.WingKinematics, flap_frequency, side_
         a = s_m * Vt
         alpha = alpha_geo - _ops.atan2(Vz, a)
         qd = 0.5 * air_density * ai * U2
-        if force_model == "normal":
-            fn = qd * coef.normal_coefficient(alpha)
-            Fx, Fy, Fz = fn * en[0], fn * en[1], fn * en[2]
-        else:  # lift-drag about the chordwise-plane velocity (a along s_m e_φ, Vz along e_z)
-            Um = _ops.sqrt(U2 + 1e-300)
-            cl, cd = coef.lift_coefficient(alpha), coef.drag_coefficient(alpha)
-            along = (-cd * a - cl * Vz) / Um   # component along s_m e_φ
-            up = (-cd * Vz + cl * a) / Um       # component along e_z
-            Fx = qd * along * s_m * ephi[0]
-            Fy = qd * along * s_m * ephi[1]
-            Fz = qd * up
+        Um = _ops.sqrt(U2 + 1e-300)
+        cl, cd = coef.lift_coefficient(alpha), coef.drag_coefficient(alpha)
+        along = (-cd * a - cl * Vz) / Um   # component along s_m e_φ
+        up = (-cd * Vz + cl * a) / Um       # component along e_z
+        Fx = qd * along * s_m * ephi[0]
+        Fy = qd * along * s_m * ephi[1]
+        Fz = qd * up
         Px, Py, Pz = ri * er[0], ri * er[1], l1 + ri * er[2]
         for k, value in enumerate((Fx, Fy, Fz, Py * Fz - Pz * Fy, Pz * Fx - Px * Fz, Px * Fy - Py * Fx)):
             out[k] = out[k] + value
-    if not symbolic:
-        out = [np.sum(o, axis=0) for o in out]
-    return tuple(out)
+    return out
 
 
 # -- the symbolic model ---------------------------------------------------------------------
@@ -356,24 +405,42 @@ class BladeElementModel:
     def strips(self) -> Strips:
         return strips(self.vehicle, self.n_strips)
 
-    def _wing(self, phase, nu, wing, n, s):
-        return wing_wrench(phase, nu, wing, n, s, self.strips.radii, self.strips.areas,
-                           wing_base_height=self.vehicle.wing_base_height, air_density=self.vehicle.air_density,
-                           neglect_base_translation=self.neglect_base_translation, force_model=self.force_model)
+    def _options(self) -> dict:
+        return dict(wing_base_height=self.vehicle.wing_base_height, air_density=self.vehicle.air_density,
+                    neglect_base_translation=self.neglect_base_translation, force_model=self.force_model)
+
+    def _wing(self, phase, nu, wing, n, s, down=None):
+        return wing_wrench(phase, nu, wing, n, s, self.strips.radii, self.strips.areas, down=down, **self._options())
+
+    def _instantaneous_total(self, phase, nu, x, halfstroke_phase=None):
+        k = kinematics_from_vector(x)
+        total = [0] * 6
+        for _side, s, wing in k.wings():
+            down = None if halfstroke_phase is None else halfstroke_phase < wing.split_cycle
+            part = self._wing(phase, [nu[i] for i in range(6)], wing, k.flap_frequency, s, down)
+            total = [a + b for a, b in zip(total, part)]
+        return ca.vertcat(*total)
 
     @cached_property
     def instantaneous(self) -> ca.Function:
         """CasADi ``wrench(phase, velocity[6], params[9]) -> [6]`` at one phase of the beat."""
-        phase = ca.SX.sym("phase")
-        nu = ca.SX.sym("velocity", 6)
-        x = ca.SX.sym("params", len(PARAMETERS))
-        k = kinematics_from_vector(x)
-        total = [0] * 6
-        for _side, s, wing in k.wings():
-            part = self._wing(phase, [nu[i] for i in range(6)], wing, k.flap_frequency, s)
-            total = [a + b for a, b in zip(total, part)]
-        return ca.Function("instantaneous_wrench", [phase, nu, x], [ca.vertcat(*total)],
+        phase, nu, x = ca.SX.sym("phase"), ca.SX.sym("velocity", 6), ca.SX.sym("params", len(PARAMETERS))
+        return ca.Function("instantaneous_wrench", [phase, nu, x], [self._instantaneous_total(phase, nu, x)],
                            ["phase", "velocity", "params"], ["wrench"])
+
+    @cached_property
+    def instantaneous_on_halfstroke(self) -> ca.Function:
+        """CasADi ``wrench(phase, halfstroke_phase, velocity[6], params[9]) -> [6]``: the
+        instantaneous wrench with each wing on the half-stroke that ``halfstroke_phase`` is
+        in, continued smoothly past its reversal (:func:`mavctl.kinematics.stroke_phase_angle`).
+        An integration step that takes its midpoint here keeps one half-stroke throughout,
+        so a reversal on a step boundary is taken from the side the step integrates and a
+        round-off change of the split cycle cannot flip it."""
+        phase, half = ca.SX.sym("phase"), ca.SX.sym("halfstroke_phase")
+        nu, x = ca.SX.sym("velocity", 6), ca.SX.sym("params", len(PARAMETERS))
+        return ca.Function("instantaneous_wrench_on_halfstroke", [phase, half, nu, x],
+                           [self._instantaneous_total(phase, nu, x, half)],
+                           ["phase", "halfstroke_phase", "velocity", "params"], ["wrench"])
 
     @cached_property
     def averaged(self) -> ca.Function:
@@ -386,15 +453,18 @@ class BladeElementModel:
         nu = ca.SX.sym("velocity", 6)
         x = ca.SX.sym("params", len(PARAMETERS))
         k = kinematics_from_vector(x)
-        g, gw = np.polynomial.legendre.leggauss(self.points_per_halfstroke)
-        g01, w01 = 0.5 * (g + 1.0), 0.5 * gw
+        g01, w01 = unit_gauss_legendre(self.points_per_halfstroke)
+        velocity = [nu[i] for i in range(6)]
         total = [0] * 6
         for _side, s, wing in k.wings():
             sig = wing.split_cycle
+            # t̂ = σ·x on the downstroke, σ + (1 − σ)·x on the upstroke: θ = π·x and π + π·x
+            halves = ((True, 0.0, math.pi / sig, sig), (False, math.pi, math.pi / (1 - sig), 1 - sig))
             for xk, wk in zip(g01, w01):
-                for t, weight in ((sig * xk, sig * wk), (sig + (1 - sig) * xk, (1 - sig) * wk)):
-                    part = self._wing(t, [nu[i] for i in range(6)], wing, k.flap_frequency, s)
-                    total = [a + weight * b for a, b in zip(total, part)]
+                for down, theta0, rate, share in halves:
+                    part = stroke_wrench(theta0 + math.pi * float(xk), rate, down, velocity, wing, k.flap_frequency,
+                                         s, self.strips.radii, self.strips.areas, **self._options())
+                    total = [a + (share * float(wk)) * b for a, b in zip(total, part)]
         return ca.Function("averaged_wrench", [nu, x], [ca.vertcat(*total)], ["velocity", "params"], ["wrench"])
 
     @cached_property

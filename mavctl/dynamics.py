@@ -97,6 +97,20 @@ def _rk4(f, x, h):
     return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+#: the largest |λ|·h of an averaged-model RK4 step (:func:`steps_for`)
+AVERAGED_STEP_LIMIT = 0.75
+
+
+def steps_for(A: np.ndarray, flap_frequency: float) -> int:
+    """RK4 steps per beat for the averaged model of a vehicle whose hover matrix is ``A``:
+    the fewest with |λ|max·h ≤ :data:`AVERAGED_STEP_LIMIT` (h = 1/(n·steps)).  The fruit
+    fly (|λ|max/n = 0.70), stalk-eyed fly and bumblebee take 1, the hawkmoth (1.28) 2:
+    20 open-loop beats from 0.1 U / 0.1 rad stay within 2e-4 (relative) of 2 steps
+    per beat (``benchmarks/averaged.py``)."""
+    fastest = float(np.max(np.abs(np.linalg.eigvals(A)))) / flap_frequency
+    return max(1, int(np.ceil(fastest / AVERAGED_STEP_LIMIT - 1e-12)))
+
+
 @dataclass(frozen=True)
 class _WingbeatDynamics:
     """What both models share: a blade-element model and its vehicle."""
@@ -115,7 +129,8 @@ class AveragedDynamics(_WingbeatDynamics):
     ``rhs(x[12], params[9], wind[3]) -> ẋ[12]`` is a CasADi function; ``beat(x, params,
     wind) -> x`` integrates one wingbeat (duration 1/n) with ``steps_per_beat`` RK4 steps
     (2 by default: 20 beats from a 0.05 rad / 0.05 m/s perturbation of the fruit fly end
-    within 5e-6, relative, of 8 steps per beat).
+    within 5e-6, relative, of 8 steps per beat; :func:`steps_for` picks the fewest that
+    keep the fastest mode well resolved).
     """
 
     steps_per_beat: int = 2
@@ -128,9 +143,8 @@ class AveragedDynamics(_WingbeatDynamics):
 
     @cached_property
     def beat(self) -> ca.Function:
-        x = ca.MX.sym("x", N_STATES)
-        params = ca.MX.sym("params", len(be.PARAMETERS))
-        wind = ca.MX.sym("wind", 3)
+        """The one-beat map as one expanded SX graph (no MX calls between the stages)."""
+        x, params, wind = _symbols()
         h = 1.0 / (params[0] * self.steps_per_beat)
         f = lambda xx, _frac: self.rhs(xx, params, wind)  # noqa: E731
         xk = x
@@ -179,13 +193,24 @@ class ResolvedDynamics(_WingbeatDynamics):
 
     @cached_property
     def step(self) -> ca.Function:
-        """One RK4 step in phase: (x, phase0, params, wind) -> (x_next)."""
+        """One RK4 step in phase: (x, phase0, params, wind) -> (x_next).
+
+        Each wing keeps, over the whole step, the half-stroke that the step's midpoint is
+        in (:attr:`mavctl.blade_element.BladeElementModel.instantaneous_on_halfstroke`):
+        a reversal on a step boundary is integrated from its own side, and a round-off
+        change of the split cycle there changes the step by round-off, not by a jump."""
         x = ca.SX.sym("x", N_STATES)
         t0 = ca.SX.sym("phase0")
         params = ca.SX.sym("params", len(be.PARAMETERS))
         wind = ca.SX.sym("wind", 3)
         h = 1.0 / self.steps_per_beat
-        f = lambda xx, frac: self.rhs(xx, t0 + frac * h, params, wind) / params[0]  # noqa: E731
+        middle = t0 + 0.5 * h
+        wrench = self.model.instantaneous_on_halfstroke
+
+        def f(xx, frac):
+            xdot = _symbolic_xdot(self.vehicle, xx, wind, lambda nu: wrench(t0 + frac * h, middle, nu, params))
+            return xdot / params[0]
+
         return ca.Function("resolved_step", [x, t0, params, wind], [_rk4(f, x, h)])
 
     @cached_property

@@ -22,7 +22,7 @@ from typing import Iterator
 import numpy as np
 
 from . import _ops
-from .vehicle import Vehicle
+from .vehicle import Vehicle, unit_gauss_legendre
 
 #: Wing sides and the sign s of their span's y component: left wing at +y.
 SIDES: tuple[tuple[str, int], ...] = (("left", +1), ("right", -1))
@@ -80,28 +80,58 @@ def from_vehicle(vehicle: Vehicle) -> Kinematics:
     return Kinematics.symmetric(vehicle.flap_frequency, wing)
 
 
-def stroke_phase_angle(phase, split_cycle):
-    """θ(t̂) [rad] for phase t̂ ∈ [0, 1)."""
-    down = phase < split_cycle
+def stroke_phase_angle(phase, split_cycle, down=None):
+    """θ(t̂) [rad] for phase t̂ ∈ [0, 1).
+
+    down : which half-stroke's formula to use (default: the one t̂ is in, t̂ < σ); given
+        explicitly (a bool or an expression), the formula is continued smoothly past the
+        reversal, so one integration step can keep one half-stroke throughout
+    """
+    if down is None:
+        down = phase < split_cycle
     return _ops.where(down, math.pi * phase / split_cycle,
                       math.pi + math.pi * (phase - split_cycle) / (1.0 - split_cycle))
 
 
-def stroke_phase_rate(phase, split_cycle):
-    """dθ/dt̂ [rad per beat]: π/σ on the downstroke, π/(1 − σ) on the upstroke."""
-    return _ops.where(phase < split_cycle, math.pi / split_cycle + 0 * phase,
-                      math.pi / (1.0 - split_cycle) + 0 * phase)
+def stroke_phase_rate(phase, split_cycle, down=None):
+    """dθ/dt̂ [rad per beat]: π/σ on the downstroke, π/(1 − σ) on the upstroke (``down`` as
+    in :func:`stroke_phase_angle`)."""
+    if down is None:
+        down = phase < split_cycle
+    return _ops.where(down, math.pi / split_cycle + 0 * phase, math.pi / (1.0 - split_cycle) + 0 * phase)
+
+
+def stroke_angle_at(theta, wing: WingKinematics):
+    """φ = φ0 + (Φ/2) cos θ [rad] at stroke phase angle θ [rad]."""
+    return wing.stroke_offset + 0.5 * wing.stroke_amplitude * _ops.cos(theta)
+
+
+def normalised_stroke_rate_at(theta, theta_rate):
+    """dφ̂/dt̂ = −sin θ · dθ/dt̂ [-] at stroke phase angle θ [rad] and rate dθ/dt̂ [rad per beat]."""
+    return -_ops.sin(theta) * theta_rate
+
+
+def stroke_rate_at(theta, theta_rate, wing: WingKinematics, flap_frequency):
+    """dφ/dt [rad/s] at stroke phase angle θ [rad] and rate dθ/dt̂ [rad per beat]."""
+    return 0.5 * wing.stroke_amplitude * flap_frequency * normalised_stroke_rate_at(theta, theta_rate)
+
+
+def angle_of_attack_at(theta, wing: WingKinematics, down):
+    """α = π/2 − η|sin θ| [rad] at stroke phase angle θ on the half-stroke ``down`` (True:
+    downstroke, sin θ ≥ 0; False: upstroke, sin θ ≤ 0), continued smoothly past the reversal."""
+    s = _ops.sin(theta)
+    return 0.5 * math.pi - wing.rotation_amplitude * _ops.where(down, s, -s)
 
 
 def stroke_angle(phase, wing: WingKinematics):
     """φ(t̂) = φ0 + (Φ/2) cos θ [rad]."""
-    return wing.stroke_offset + 0.5 * wing.stroke_amplitude * _ops.cos(stroke_phase_angle(phase, wing.split_cycle))
+    return stroke_angle_at(stroke_phase_angle(phase, wing.split_cycle), wing)
 
 
 def normalised_stroke_rate(phase, wing: WingKinematics):
     """dφ̂/dt̂ with φ̂ = 2(φ − φ0)/Φ ∈ [−1, 1] [-]; its |·| averages to 4 over a beat."""
-    theta = stroke_phase_angle(phase, wing.split_cycle)
-    return -_ops.sin(theta) * stroke_phase_rate(phase, wing.split_cycle)
+    return normalised_stroke_rate_at(stroke_phase_angle(phase, wing.split_cycle),
+                                     stroke_phase_rate(phase, wing.split_cycle))
 
 
 def stroke_rate(phase, wing: WingKinematics, flap_frequency):
@@ -120,8 +150,7 @@ def stroke_quadrature(split_cycle: float, points_per_halfstroke: int = 64) -> tu
     Gauss–Legendre on each half-stroke separately: the integrands are smooth inside a
     half-stroke and have kinks at the reversals, which this puts on interval ends.
     """
-    x, w = np.polynomial.legendre.leggauss(points_per_halfstroke)
-    x01, w01 = 0.5 * (x + 1.0), 0.5 * w
+    x01, w01 = unit_gauss_legendre(points_per_halfstroke)
     nodes = np.concatenate([split_cycle * x01, split_cycle + (1.0 - split_cycle) * x01])
     weights = np.concatenate([split_cycle * w01, (1.0 - split_cycle) * w01])
     return nodes, weights

@@ -18,6 +18,7 @@ the plant's lifetime.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 from typing import Callable, Union
 
@@ -25,6 +26,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from . import blade_element as be
 from . import dynamics as dyn
 from . import periodic as per
 from .errors import ArgumentError
@@ -64,12 +66,21 @@ class LinearStepper:
         return self.Ad @ x + self.Gd @ g, self.Psi @ x + self.Gamma @ g
 
 
+@functools.lru_cache(maxsize=32)
+def averaged_beat(model: be.BladeElementModel, steps_per_beat: int) -> ca.Function:
+    """The averaged model's one-beat map for a strip model, built once per (equal) model:
+    plants of one vehicle (one per controller) share it."""
+    model = replace(model, points_per_halfstroke=AVERAGED_POINTS_PER_HALFSTROKE)
+    return dyn.AveragedDynamics(model, steps_per_beat=steps_per_beat).beat
+
+
 class AveragedStepper:
-    """One beat of the cycle-averaged nonlinear model; the beat mean is the trapezoid of the ends."""
+    """One beat of the cycle-averaged nonlinear model; the beat mean is the trapezoid of the ends.
+    RK4 steps per beat: :func:`mavctl.dynamics.steps_for` of the plant's hover matrix."""
 
     def __init__(self, plant: Plant):
-        model = replace(plant.model, points_per_halfstroke=AVERAGED_POINTS_PER_HALFSTROKE)
-        self.f = dyn.AveragedDynamics(model).beat
+        self.steps_per_beat = dyn.steps_for(plant.A, plant.flap_frequency)
+        self.f = averaged_beat(plant.model, self.steps_per_beat)
         self.plant = plant
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,17 +118,31 @@ class ResolvedStepper:
     trim's kinematics (``self.trim.params``)."""
 
     def __init__(self, plant: Plant, steps: int | None = None):
-        d = per.resolved_dynamics(plant, steps)
-        self.f = d.beat
+        self.f, trim = _resolved_parts(plant, steps)
         self.plant = plant
         #: the periodic hover the perturbations are measured against
-        self.trim = per.periodic_trim(plant, steps_per_beat=d.steps_per_beat)
+        self.trim = trim
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         params = kinematic_parameters(self.trim.params, self.plant.inputs, u)
         x_next, x_mean = self.f(x + self.trim.orbit_state, params, wind)
         return (np.array(x_next).ravel() - self.trim.orbit_state,
                 np.array(x_mean).ravel() - self.trim.mean_state)
+
+
+#: (model, trim parameters, trim variable, steps) -> (beat, periodic trim), shared by the
+#: plants of one vehicle (one per controller)
+_RESOLVED_PARTS: dict = {}
+
+
+def _resolved_parts(plant: Plant, steps: int | None) -> tuple[ca.Function, per.PeriodicTrim]:
+    key = (plant.model, tuple(plant.trim_params), plant.trim.trim_variable, steps)
+    if key not in _RESOLVED_PARTS:
+        if len(_RESOLVED_PARTS) >= 32:
+            _RESOLVED_PARTS.pop(next(iter(_RESOLVED_PARTS)))
+        d = per.resolved_dynamics(plant, steps)
+        _RESOLVED_PARTS[key] = (d.beat, per.periodic_trim(plant, steps_per_beat=d.steps_per_beat))
+    return _RESOLVED_PARTS[key]
 
 
 Stepper = Union[LinearStepper, AveragedStepper, ResolvedStepper]

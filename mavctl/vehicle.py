@@ -12,6 +12,7 @@ documented in the README ("Vehicle files").
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -347,17 +348,28 @@ def _check_physics(v: Vehicle, where: str) -> None:
 CHORD_TABLE_TOLERANCE = 5e-3
 
 
+@functools.lru_cache(maxsize=None)
+def unit_gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The n-point Gauss–Legendre rule on [0, 1]: nodes and weights (summing to 1), read-only.
+
+    Computed once per n (``numpy.polynomial.legendre.leggauss`` is costly and every cycle
+    average, strip rule and chord table needs one)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    nodes, weights = 0.5 * (x + 1.0), 0.5 * w
+    nodes.flags.writeable = weights.flags.writeable = False
+    return nodes, weights
+
+
 def chord_table_moments(radius, chord) -> tuple[float, float, float, float]:
     """(∫ĉ dr̂, r̂1, r̂2, r̂3) of a piecewise-linear chord ĉ(r̂) (exact: Gauss–Legendre per segment)."""
-    x, w = np.polynomial.legendre.leggauss(3)
+    t, w = unit_gauss_legendre(3)
     r, c = np.asarray(radius, float), np.asarray(chord, float)
     m = np.zeros(4)
     for a, b, ca_, cb in zip(r[:-1], r[1:], c[:-1], c[1:]):
-        t = 0.5 * (x + 1.0)
         rr = a + (b - a) * t
         cc = ca_ + (cb - ca_) * t
         for k in range(4):
-            m[k] += 0.5 * (b - a) * np.dot(w, cc * rr**k)
+            m[k] += (b - a) * np.dot(w, cc * rr**k)
     area = m[0]
     return float(area), float(m[1] / area), float((m[2] / area) ** 0.5), float((m[3] / area) ** (1 / 3))
 
