@@ -67,10 +67,35 @@ def _run(args: argparse.Namespace) -> int:
         root.removeHandler(held)
 
 
+def check_files(args: argparse.Namespace) -> None:
+    """Read and validate the input files a command names — the fidelity list, a scenario
+    file, the controller specs, the vehicle — before its handler imports the pipeline
+    (python-control, CasADi, matplotlib): a bad file is reported at once.  Raises the
+    :class:`MavctlError` the handler itself would raise."""
+    from .signals import parse_fidelities
+    from .vehicle import load_vehicle
+
+    if getattr(args, "fidelity", None) is not None:
+        parse_fidelities(args.fidelity)
+    if getattr(args, "scenarios", None) is not None:
+        from .scenarios import load_scenarios
+
+        load_scenarios(args.scenarios)
+    specs = ([args.spec] if getattr(args, "spec", None) is not None else []) + (getattr(args, "controller", None) or [])
+    if specs:
+        from .controllers.spec import load_spec
+
+        for spec in specs:
+            load_spec(spec)
+    if args.command != "report" and getattr(args, "plant", None) is not None:  # report checks its targets
+        load_vehicle(args.plant)
+
+
 def _run_held(args: argparse.Namespace, prefix: str, held: _HeldLogs) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
         try:
+            check_files(args)
             code = int(args.func(args) or 0)
         except MavctlError as exc:
             sys.stderr.write(f"{prefix}: error: {_one_line(exc)}\n")

@@ -178,7 +178,9 @@ class ResolvedDynamics(_WingbeatDynamics):
     speed).  The error is set by the steps: any n_strips >= 4 gives the hover wrench
     exactly (the strips match r̂1..r̂3), and more strips change the response by < 1e-4.
     Keep ``steps_per_beat`` even so that the reversals of a symmetric stroke (t̂ = 0, 0.5)
-    fall on step boundaries; odd values are several times less accurate.
+    fall on step boundaries; odd values are several times less accurate.  Each step keeps
+    each wing's half-stroke of its midpoint (:attr:`rhs_on_halfstroke`), so a reversal on a
+    step boundary is integrated from the side of the step, whatever the last bits of σ.
     """
 
     steps_per_beat: int = 18
@@ -204,14 +206,20 @@ class ResolvedDynamics(_WingbeatDynamics):
         params = ca.SX.sym("params", len(be.PARAMETERS))
         wind = ca.SX.sym("wind", 3)
         h = 1.0 / self.steps_per_beat
-        middle = t0 + 0.5 * h
-        wrench = self.model.instantaneous_on_halfstroke
-
-        def f(xx, frac):
-            xdot = _symbolic_xdot(self.vehicle, xx, wind, lambda nu: wrench(t0 + frac * h, middle, nu, params))
-            return xdot / params[0]
-
+        f = lambda xx, frac: self.rhs_on_halfstroke(xx, t0 + frac * h, t0 + 0.5 * h, params, wind) / params[0]  # noqa: E731
         return ca.Function("resolved_step", [x, t0, params, wind], [_rk4(f, x, h)])
+
+    @cached_property
+    def rhs_on_halfstroke(self) -> ca.Function:
+        """``rhs(x[12], phase, halfstroke_phase, params[9], wind[3]) -> ẋ[12]``: :attr:`rhs` with
+        each wing on the half-stroke that ``halfstroke_phase`` is in (continued smoothly past
+        its reversal), what one integration step evaluates at all its stages."""
+        x, params, wind = _symbols()
+        phase, half = ca.SX.sym("phase"), ca.SX.sym("halfstroke_phase")
+        wrench = self.model.instantaneous_on_halfstroke
+        xdot = _symbolic_xdot(self.vehicle, x, wind, lambda nu: wrench(phase, half, nu, params))
+        return ca.Function("resolved_rhs_on_halfstroke", [x, phase, half, params, wind], [xdot],
+                           ["x", "phase", "halfstroke_phase", "params", "wind"], ["xdot"])
 
     @cached_property
     def beat(self) -> ca.Function:

@@ -65,8 +65,11 @@ class PeriodicSystem:
     steps_per_beat : int — RK4 steps in phase per beat, as :class:`mavctl.dynamics.ResolvedDynamics`
     one_sided : bool — evaluate each step's end stages just inside the step (offset 1e-10 of a
         step), so a switch of ``rhs`` on a step boundary (a stroke reversal) is taken from the
-        side the step integrates; False (default) evaluates at the boundary itself, exactly as
-        ``ResolvedDynamics.beat`` does — then such a switch costs first-order accuracy
+        side the step integrates; False (default) evaluates at the boundary itself — then such
+        a switch costs first-order accuracy
+    halfstroke : bool — ``rhs`` takes a third argument, the phase of the step's midpoint, and
+        keeps its half-stroke throughout the step, exactly as ``ResolvedDynamics.beat`` does
+        (``ResolvedDynamics.rhs_on_halfstroke``)
     """
 
     rhs: Callable
@@ -74,6 +77,7 @@ class PeriodicSystem:
     frequency: float
     steps_per_beat: int = 18
     one_sided: bool = False
+    halfstroke: bool = False
 
     @cached_property
     def step(self) -> ca.Function:
@@ -81,7 +85,11 @@ class PeriodicSystem:
         x, t0 = ca.SX.sym("x", self.n_states), ca.SX.sym("phase0")
         h = 1.0 / self.steps_per_beat
         inset = 1e-10 if self.one_sided else 0.0
-        f = lambda xx, frac: self.rhs(xx, t0 + min(max(frac, inset), 1 - inset) * h) / self.frequency  # noqa: E731
+        at = lambda frac: t0 + min(max(frac, inset), 1 - inset) * h  # noqa: E731
+        if self.halfstroke:
+            f = lambda xx, frac: self.rhs(xx, at(frac), t0 + 0.5 * h) / self.frequency  # noqa: E731
+        else:
+            f = lambda xx, frac: self.rhs(xx, at(frac)) / self.frequency  # noqa: E731
         return ca.Function("periodic_step", [x, t0], [_rk4(f, x, h)])
 
     @cached_property

@@ -256,15 +256,69 @@ def _closed_loop_measure(nom: NominalLoop, factors: SampleFactors) -> float:
     return float(np.max(np.abs(ev))) if dt is not None else float(np.max(ev.real))
 
 
+def closed_loop_measures(nom: NominalLoop, factors: list[SampleFactors]) -> np.ndarray:
+    """:func:`_closed_loop_measure` of every sample at once: the matrices stacked on a leading
+    axis and numpy's batched solve and eigenvalues (the same LAPACK calls per matrix, so the
+    values are those of the sample-by-sample loop, bit for bit)."""
+    N = len(factors)
+    if N == 0:
+        return np.zeros(0)
+    v0 = nom.vehicle
+    mass = v0.mass * np.array([f.mass for f in factors])
+    inertia = np.array([f.inertia for f in factors]) * np.array([v0.Ixx, v0.Iyy, v0.Izz, v0.Ixz])
+    Jm = np.zeros((N, 3, 3))
+    Jm[:, 0, 0], Jm[:, 1, 1], Jm[:, 2, 2] = inertia[:, 0], inertia[:, 1], inertia[:, 2]
+    Jm[:, 0, 2] = Jm[:, 2, 0] = -inertia[:, 3]
+    valid = np.linalg.eigvalsh(Jm).min(axis=1) > 0
+    out = np.full(N, math.inf)
+    idx = np.flatnonzero(valid)
+    if idx.size == 0:
+        return out
+    Jm, mass = Jm[idx], mass[idx]
+    J = nom.J * np.array([factors[i].J for i in idx])
+    P = nom.P * np.array([factors[i].P for i in idx])
+    n, m, M = len(STATES), P.shape[2], len(idx)
+    A = np.zeros((M, n, n))
+    A[:, 0:3, 0:6] = J[:, 0:3, :] / mass[:, None, None]
+    A[:, 3:6, 0:6] = np.linalg.solve(Jm, J[:, 3:6, :])
+    A += hover_matrix(v0, np.zeros((6, 6)))  # the gravity and kinematics entries (J enters above)
+    B = np.zeros((M, n, m))
+    B[:, 0:3] = P[:, 0:3] / mass[:, None, None]
+    B[:, 3:6] = np.linalg.solve(Jm, P[:, 3:6])
+    dt = nom.dt
+    if dt is None:
+        Acl, Bcl = A, B
+    else:
+        E = np.zeros((M, n + m, n + m))
+        E[:, :n, :n], E[:, :n, n:] = A, B
+        Md = np.array([scipy.linalg.expm(e * dt) for e in E])
+        Acl, Bcl = Md[:, :n, :n], Md[:, :n, n:]
+    if nom.integral:
+        k = 3
+        Aa = np.zeros((M, n + k, n + k))
+        Aa[:, :n, :n] = Acl
+        ref_A, _ = augment_with_integrators(np.zeros((n, n)), np.zeros((n, m)), dt)
+        Aa += ref_A
+        Ba = np.zeros((M, n + k, m))
+        Ba[:, :n] = Bcl
+        Acl, Bcl = Aa, Ba
+    ev = np.linalg.eigvals(Acl - Bcl @ nom.K)
+    out[idx] = np.max(np.abs(ev), axis=1) if dt is not None else np.max(ev.real, axis=1)
+    return out
+
+
 def _batch(args):
     nom, batch = args
-    return [_closed_loop_measure(nom, f) for f in batch]
+    return closed_loop_measures(nom, batch).tolist()
 
 
 #: the largest Monte Carlo campaign [samples]: the values stay in memory (8 bytes each), the
 #: factors are drawn and evaluated chunk by chunk
 #: samples drawn and evaluated at a time (whole batches of them)
 CHUNK_SAMPLES: int = 2_000
+#: campaigns up to this size run in this process whatever ``workers`` says: batched, 200
+#: samples take about 0.1 s, less than starting a process pool
+IN_PROCESS_SAMPLES: int = 2_000
 
 
 def check_samples(samples: Any) -> int:
@@ -345,7 +399,8 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
     controller : Controller
     plant : Plant, optional — the plant whose parameters are perturbed (default the design plant)
     samples, spread, seed : campaign size (1 … :data:`MAX_SAMPLES`), relative half-width, random seed
-    workers : processes of the local pool (None: os.cpu_count(); 0 or 1: run in this process)
+    workers : processes of the local pool (None: os.cpu_count(); 0 or 1: run in this process, as
+        does any campaign of at most :data:`IN_PROCESS_SAMPLES`)
     scheduler : address of a Dask scheduler (``tcp://`` or ``tls://``, e.g. "tcp://10.0.0.5:8786"): run
         the campaign there (checked first, :func:`check_scheduler`; it must be trusted)
     progress : show a tqdm progress bar
@@ -365,7 +420,7 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
                unit="sample") if progress else None
     values: list[float] = []
     candidates: dict[int, SampleFactors] = {}     # per chunk, its worst sample (the first of the largest)
-    serial = workers in (0, 1) or samples <= batch_size
+    serial = workers in (0, 1) or samples <= max(batch_size, IN_PROCESS_SAMPLES)
     with _Evaluator(nom, workers, scheduler, serial, bar) as evaluator:
         for factors in _factor_chunks(nom, samples, spread, seed, chunk):
             vals = evaluator.values([factors[i:i + batch_size] for i in range(0, len(factors), batch_size)])

@@ -21,18 +21,20 @@ undisturbed hover.  Kinds (the ``kind`` key of a scenario file):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from .errors import ArgumentError
 from .linear import submatrix
 from .modes import modal_analysis
-from .plant import Plant
 from .scales import DEG, state_scales
 from .signals import STATES, STATE_INDEX
 from .turbulence import dryden_turbulence
 from .vehicle import Vehicle
+
+if TYPE_CHECKING:  # imported lazily: loading a scenario file should not wait for the plant's CasADi
+    from .plant import Plant
 
 _POSITION = [STATE_INDEX["x"], STATE_INDEX["y"], STATE_INDEX["z"]]
 

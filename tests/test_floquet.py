@@ -111,8 +111,8 @@ def test_periodic_system_is_the_resolved_beat(plants):
     plant = plants("fruit_fly")
     d = per.resolved_dynamics(plant)
     p = plant.trim_params
-    system = fq.PeriodicSystem(rhs=lambda x, t: d.rhs(x, t, p, NO_WIND), n_states=12,
-                               frequency=plant.flap_frequency, steps_per_beat=d.steps_per_beat)
+    system = fq.PeriodicSystem(rhs=lambda x, t, half: d.rhs_on_halfstroke(x, t, half, p, NO_WIND), n_states=12,
+                               frequency=plant.flap_frequency, steps_per_beat=d.steps_per_beat, halfstroke=True)
     x = np.array([0.01, 0.002, -0.003, 0.5, 6.0, -0.4, 0.01, -0.008, 0.0, 0.0, 0.0, 0.0])
     a = np.array(system.beat(x)).ravel()
     b = np.array(d.beat(x, p, NO_WIND)[0]).ravel()

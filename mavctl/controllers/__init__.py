@@ -13,26 +13,45 @@ interface for the closed-loop simulator, :class:`~mavctl.controllers.base.Contro
 
 from __future__ import annotations
 
-from typing import Callable
+import importlib
+from typing import TYPE_CHECKING, Any, Callable
 
 from ..errors import SpecFileError
-from ..plant import Plant, build_plant
-from ..vehicle import Vehicle
-from .base import ControlLaw, Controller, Design, bryson_weights, design_matrices, linear_design_model
-from .lqr import LQRDesign, LQRResult, design_lqr, lqr_gain
-from .mpc import MPCController, MPCDesign, design_mpc
-from .nmpc import NMPCController, NMPCDesign, design_nmpc
-from .pole_placement import PolePlacementDesign, design_pole_placement
 from .spec import ControllerSpec, MPCOptions, NMPCOptions, Weights, bundled_specs, load_spec
+
+if TYPE_CHECKING:
+    from ..plant import Plant
+    from ..vehicle import Vehicle
+    from .base import Controller
 
 __all__ = ["ControlLaw", "Controller", "ControllerSpec", "Design", "LQRDesign", "LQRResult", "MPCController",
            "MPCDesign", "MPCOptions", "NMPCController", "NMPCDesign", "NMPCOptions", "PolePlacementDesign", "Weights",
            "bryson_weights", "bundled_specs", "design", "design_for", "design_lqr", "design_matrices", "design_mpc",
            "design_nmpc", "design_pole_placement", "linear_design_model", "load_spec", "lqr_gain"]
 
-#: The synthesis routine of each spec ``type``.
-DESIGNERS: dict[str, Callable[[Plant, ControllerSpec], Controller]] = {
-    "lqr": design_lqr, "pole_placement": design_pole_placement, "mpc": design_mpc, "nmpc": design_nmpc}
+#: where each name lives: imported on first use, so that loading a spec (a bad spec file's
+#: error) does not wait for python-control, CasADi and OSQP
+_LAZY: dict[str, str] = {
+    **dict.fromkeys(("ControlLaw", "Controller", "Design", "bryson_weights", "design_matrices",
+                     "linear_design_model"), ".base"),
+    **dict.fromkeys(("LQRDesign", "LQRResult", "design_lqr", "lqr_gain"), ".lqr"),
+    **dict.fromkeys(("MPCController", "MPCDesign", "design_mpc"), ".mpc"),
+    **dict.fromkeys(("NMPCController", "NMPCDesign", "design_nmpc"), ".nmpc"),
+    **dict.fromkeys(("PolePlacementDesign", "design_pole_placement"), ".pole_placement"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name == "DESIGNERS":
+        #: The synthesis routine of each spec ``type``.
+        value: Any = {"lqr": __getattr__("design_lqr"), "pole_placement": __getattr__("design_pole_placement"),
+                      "mpc": __getattr__("design_mpc"), "nmpc": __getattr__("design_nmpc")}
+    elif name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
 def design(plant: Plant, spec: ControllerSpec | str) -> Controller:
@@ -41,15 +60,18 @@ def design(plant: Plant, spec: ControllerSpec | str) -> Controller:
     Raises :class:`~mavctl.errors.NotStabilizableError` (naming the modes) before any synthesis
     when the plant's inputs leave an unstable mode uncontrollable."""
     spec = load_spec(spec)
-    if spec.type not in DESIGNERS:
+    designers: dict[str, Callable[[Plant, ControllerSpec], Controller]] = __getattr__("DESIGNERS")
+    if spec.type not in designers:
         raise SpecFileError(f"{spec.path}: type: {spec.type!r} has no synthesis routine here "
-                            f"(available: {', '.join(DESIGNERS)})")
+                            f"(available: {', '.join(designers)})")
     plant.require_stabilizable()
-    return DESIGNERS[spec.type](plant, spec)
+    return designers[spec.type](plant, spec)
 
 
 def design_for(vehicle: Vehicle | str, spec: ControllerSpec | str, plant: Plant | None = None) -> Controller:
     """Build the design plant the spec asks for (``design_model``) and synthesise on it."""
+    from ..plant import build_plant
+
     spec = load_spec(spec)
     if plant is None or plant.method != spec.plant_method:
         plant = build_plant(vehicle, method=spec.plant_method,

@@ -1,0 +1,199 @@
+"""What the speed work must not change, and the structure that makes it fast.
+
+- the resolved model's RK4 step keeps each wing's half-stroke of its midpoint, so a
+  round-off change of the split cycle cannot flip a stroke reversal on a step boundary
+  (the per-node choice it replaced does flip it: the failing case);
+- the averaged model's default resolution (RK4 steps chosen from the fastest mode) stays
+  within the convergence tolerance of a fine reference (one step fails it for the hawkmoth);
+- plants of one vehicle share the compiled one-beat maps;
+- the batched Monte Carlo gives the sample-by-sample values bit for bit, in this process and
+  on a pool;
+- the command line imports neither python-control, CasADi nor matplotlib before a command
+  needs them, also when it refuses a bad file (timing is measured in benchmarks/report.py);
+- one cached, read-only Gauss–Legendre rule.
+No timing is asserted here.
+"""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mavctl import blade_element as be
+from mavctl import dynamics as dyn
+from mavctl import floquet as fq
+from mavctl import robustness as rb
+from mavctl import simulators as sim
+from mavctl.controllers import Controller, design_for
+from mavctl.plant import build_plant
+from mavctl.scales import state_scales
+from mavctl.signals import STATE_INDEX as I
+from mavctl.vehicle import load_vehicle, unit_gauss_legendre
+
+NO_WIND = np.zeros(3)
+HEAVY = ("control", "casadi", "matplotlib")
+SIGMA = be.PARAMETERS.index("left_split_cycle"), be.PARAMETERS.index("right_split_cycle")
+
+
+@pytest.fixture(scope="module")
+def fly():
+    return build_plant("fruit_fly")
+
+
+def _split(params, delta):
+    p = np.array(params, float)
+    p[SIGMA[0]], p[SIGMA[1]] = 0.5 + delta, 0.5 - delta
+    return p
+
+
+def _state(plant):
+    """A beat-start state with the body rates of the hover orbit (several rad/s of pitch rate)."""
+    x = np.zeros(12)
+    x[:6] = np.array([0.02, 0.01, -0.01, 0.05, 0.8, -0.05]) * state_scales(plant.vehicle, plant.flap_frequency)[:6]
+    return x
+
+
+# -- the split-cycle jump of the resolved model ---------------------------------------------------
+
+def test_resolved_step_does_not_depend_on_round_off_in_the_split_cycle(fly):
+    """The steps on either side of the mid-beat reversal (t̂ = 0.5 on a step boundary) with the
+    split cycle 0.5 ± 1e-15 agree to round-off (scaled 1e-11), as they must: a 1e-15 change of
+    σ moves the reversal by 1e-15 of a beat."""
+    d = dyn.ResolvedDynamics(fly.model)
+    M, x, scale = d.steps_per_beat, _state(fly), state_scales(fly.vehicle, fly.flap_frequency)
+    for t0 in ((M // 2 - 1) / M, (M // 2) / M):
+        a, b = (np.array(d.step(x, t0, _split(fly.trim_params, s * 1e-15), NO_WIND)).ravel() for s in (1, -1))
+        assert np.max(np.abs(a - b) / scale) < 1e-11, t0
+
+
+def test_a_per_node_half_stroke_flips_with_round_off(fly):
+    """The failing case of the criterion above: the instantaneous wrench taken per node (each
+    RK4 stage on the half-stroke its own phase is in) jumps at t̂ = 0.5 when σ moves by 1e-15,
+    and so does an RK4 step built on it (the old step; its jump kicked the hawkmoth's hover)."""
+    x = _state(fly)
+    nu = x[:6]
+    w = [np.array(fly.model.instantaneous(0.5, nu, _split(fly.trim_params, s * 1e-15))).ravel() for s in (1, -1)]
+    weight = fly.vehicle.mass * fly.vehicle.gravity
+    assert np.max(np.abs(w[0] - w[1])[:3]) > 1e-3 * weight
+    d = dyn.ResolvedDynamics(fly.model)
+    M, scale = d.steps_per_beat, state_scales(fly.vehicle, fly.flap_frequency)
+    per_node = [fq.PeriodicSystem(rhs=lambda xx, t, p=_split(fly.trim_params, s * 1e-15): d.rhs(xx, t, p, NO_WIND),
+                                  n_states=12, frequency=fly.flap_frequency, steps_per_beat=M).step
+                for s in (1, -1)]
+    t0 = (M // 2 - 1) / M
+    a, b = (np.array(f(x, t0)).ravel() for f in per_node)
+    assert np.max(np.abs(a - b) / scale) > 1e-9
+
+
+# -- the averaged model's resolution ------------------------------------------------------------
+
+def _averaged_error(species, points, steps, beats=20):
+    """Largest difference over ``beats`` open-loop beats from 0.1 U / 0.1 rad (every state),
+    relative to that state's largest response, against 48 nodes and 8 RK4 steps per beat."""
+    v = load_vehicle(species)
+    plant = build_plant(v)
+    x0 = np.zeros(12)
+    x0[:6] = np.array([0.1, -0.1, 0.1, 0.1, -0.1, 0.1]) * state_scales(v)[:6]
+    x0[I["phi_b"]], x0[I["theta_b"]] = 0.1, -0.1
+    runs = []
+    for p, s in ((points, steps), (48, 8)):
+        f = dyn.AveragedDynamics(be.BladeElementModel(v, points_per_halfstroke=p), steps_per_beat=s).beat
+        xs = [x0]
+        for _ in range(beats):
+            xs.append(np.array(f(xs[-1], plant.trim_params, NO_WIND)).ravel())
+        runs.append(np.array(xs))
+    coarse, fine = runs
+    states = [i for i in range(12) if i != I["psi_b"]]
+    return max(np.max(np.abs(coarse[:, i] - fine[:, i])) / np.max(np.abs(fine[:, i])) for i in states)
+
+
+@pytest.mark.parametrize("species, steps", [("fruit_fly", 1), ("hawkmoth", 2)])
+def test_averaged_steps_per_beat_follow_the_fastest_mode(species, steps):
+    """The averaged fidelity's RK4 steps per beat (:func:`mavctl.dynamics.steps_for`) keep the
+    response within the 1% convergence tolerance of a fine reference (48 nodes, 8 steps)."""
+    plant = build_plant(species)
+    stepper = sim.stepper(plant, "averaged")
+    assert stepper.steps_per_beat == dyn.steps_for(plant.A, plant.flap_frequency) == steps
+    assert _averaged_error(species, sim.AVERAGED_POINTS_PER_HALFSTROKE, steps) < 0.01
+
+
+def test_one_averaged_step_per_beat_is_too_coarse_for_the_hawkmoth():
+    """The failing case of the 1% convergence criterion: the hawkmoth (|λ|max/n = 1.28) with one
+    RK4 step per beat."""
+    assert _averaged_error("hawkmoth", sim.AVERAGED_POINTS_PER_HALFSTROKE, 1) > 0.01
+
+
+def test_plants_of_one_vehicle_share_the_one_beat_maps():
+    """The designs of one vehicle (one plant each) get the same compiled averaged and resolved
+    beats and the same periodic trim, built once."""
+    a, b = design_for("bumblebee", "lqr"), design_for("bumblebee", "pole_placement")
+    assert a.plant is not b.plant
+    for fidelity in ("averaged", "resolved"):
+        sa, sb = sim.stepper(a.plant, fidelity), sim.stepper(b.plant, fidelity)
+        assert sa is not sb and sa.f is sb.f
+    assert sim.stepper(a.plant, "resolved").trim is sim.stepper(b.plant, "resolved").trim
+
+
+# -- the Monte Carlo ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_batched_monte_carlo_is_the_sample_loop(continuous):
+    """Batched over samples, the closed-loop measure equals the sample-by-sample one bit for bit,
+    including the samples whose inertia is not positive definite (inf), discrete and continuous."""
+    c = design_for("fruit_fly", "lqr")
+    if continuous:
+        c = Controller.from_gain(c.plant, c.K, dt=None, name="continuous")
+    nom = rb._nominal(c, c.plant)
+    factors = rb.draw_factors(nom, 60, 0.9, seed=3)
+    loop = np.array([rb._closed_loop_measure(nom, f) for f in factors])
+    assert np.isinf(loop).any() and np.isfinite(loop).any()
+    assert np.array_equal(rb.closed_loop_measures(nom, factors), loop)
+
+
+def test_a_process_pool_gives_the_in_process_values(monkeypatch):
+    """Campaigns up to IN_PROCESS_SAMPLES run here whatever ``workers`` says; forced onto a pool
+    the same campaign gives the same values."""
+    c = design_for("fruit_fly", "lqr")
+    kwargs = dict(samples=60, spread=0.4, seed=7, batch_size=20)
+    here = rb.monte_carlo(c, workers=2, **kwargs)
+    monkeypatch.setattr(rb, "IN_PROCESS_SAMPLES", 0)
+    pooled = rb.monte_carlo(c, workers=2, **kwargs)
+    assert np.array_equal(here.values, pooled.values) and here.worst_factors == pooled.worst_factors
+
+
+# -- the command line's imports ---------------------------------------------------------------
+
+def _heavy_modules_after(code: str) -> list[str]:
+    out = subprocess.run([sys.executable, "-c", code + f"\nimport sys; print([m for m in {HEAVY!r} if m in sys.modules])"],
+                         capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
+    return eval(out)  # noqa: S307 - our own list literal
+
+
+def test_the_command_line_imports_no_heavy_module():
+    assert _heavy_modules_after("import mavctl.cli") == []
+
+
+@pytest.mark.parametrize("argv", [["verify", "/no/such/file", "lqr"], ["design", "fruit_fly", "/no/spec.toml"],
+                                  ["verify", "fruit_fly", "lqr", "--fidelity", "bogus"]])
+def test_a_bad_file_is_refused_before_the_heavy_imports(argv):
+    code = f"from mavctl.cli import main\nassert main({argv!r}) == 2"
+    assert _heavy_modules_after(code) == []
+
+
+def test_the_plant_module_imports_the_heavy_modules():
+    """The failing case of the structural check above: the pipeline does import them."""
+    assert set(_heavy_modules_after("import mavctl.plant")) >= {"control", "casadi"}
+
+
+# -- Gauss–Legendre -----------------------------------------------------------------------------
+
+def test_the_gauss_legendre_rule_is_cached_and_read_only():
+    nodes, weights = unit_gauss_legendre(7)
+    x, w = np.polynomial.legendre.leggauss(7)
+    np.testing.assert_array_equal(nodes, 0.5 * (x + 1.0))
+    np.testing.assert_array_equal(weights, 0.5 * w)
+    assert weights.sum() == pytest.approx(1.0, abs=1e-15)
+    assert unit_gauss_legendre(7)[0] is nodes
+    with pytest.raises(ValueError):
+        nodes[0] = 0.0
