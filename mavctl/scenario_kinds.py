@@ -33,7 +33,7 @@ from .signals import STATES, STATE_INDEX
 from .turbulence import dryden_turbulence
 from .vehicle import Vehicle
 
-if TYPE_CHECKING:  # imported lazily: loading a scenario file should not wait for the plant's CasADi
+if TYPE_CHECKING:  # annotations only: loading a scenario file should not import the plant (CasADi, python-control)
     from .plant import Plant
 
 _POSITION = [STATE_INDEX["x"], STATE_INDEX["y"], STATE_INDEX["z"]]

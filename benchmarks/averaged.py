@@ -1,0 +1,111 @@
+#!/usr/bin/env python
+"""Cost of one closed-loop wingbeat: the averaged against the wingbeat-resolved model.
+
+For each vehicle, the one-beat map of each nonlinear fidelity
+(``mavctl.simulators.stepper(plant, fidelity)``, what ``simulate`` calls once per beat:
+the kinematic parameters from the input, the CasADi call, the conversions) is timed from a
+perturbed state (0.05 U / 0.05 rad, a small input), and its build time is taken for the
+first plant of a vehicle and for a second plant of the same vehicle (one plant per
+controller, as a report builds them).
+
+The same measurement runs, in the same run and interleaved round by round, on the tree
+given by ``--baseline`` (default /work/main: the code before the speed work) in a child
+process with ``PYTHONPATH`` set to it, so both see the same machine load.  Per beat the
+script prints the median over the rounds of the median CPU time (``time.process_time``:
+CasADi runs in one thread, so this is what a busy core pays; the wall time is printed
+beside it) in µs, and the averaged ÷ resolved ratio.
+
+Run ``python benchmarks/averaged.py`` (``--help`` for the options).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+VEHICLES = ("fruit_fly", "hawkmoth", "stalk_eyed_fly", "bumblebee")
+
+
+def measure(vehicles: list[str], repeats: int, calls: int) -> dict:
+    """In this process: per vehicle and fidelity, build times and per-beat CPU/wall medians [s]."""
+    import numpy as np
+
+    from mavctl import simulators as sim
+    from mavctl.controllers import design_for
+    from mavctl.scales import state_scales
+
+    out = {}
+    for name in vehicles:
+        first, second = design_for(name, "lqr").plant, design_for(name, "pole_placement").plant
+        x = 0.05 * state_scales(first.vehicle, first.flap_frequency)
+        x[8:] = 0.0
+        u = 0.01 * (first.limits.upper - first.limits.lower)
+        wind = np.zeros(3)
+        for fidelity in ("averaged", "resolved"):
+            t = time.perf_counter()
+            step = sim.stepper(first, fidelity)
+            build_first = time.perf_counter() - t
+            t = time.perf_counter()
+            sim.stepper(second, fidelity)
+            build_second = time.perf_counter() - t
+            step(x, u, wind)
+            cpu, wall = [], []
+            for _ in range(repeats):
+                c, w = time.process_time(), time.perf_counter()
+                for _ in range(calls):
+                    step(x, u, wind)
+                cpu.append((time.process_time() - c) / calls)
+                wall.append((time.perf_counter() - w) / calls)
+            out[f"{name}/{fidelity}"] = {"cpu": float(np.median(cpu)), "wall": float(np.median(wall)),
+                                         "build_first": build_first, "build_second": build_second}
+    return out
+
+
+def run_tree(tree: Path, vehicles: list[str], repeats: int, calls: int) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    code = (f"import json, sys; sys.path.insert(0, {str(HERE / 'benchmarks')!r}); import averaged; "
+            f"print(json.dumps(averaged.measure({vehicles!r}, {repeats}, {calls})))")
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=tree)
+    if res.returncode != 0:
+        raise SystemExit(f"{tree}: {res.stderr.strip().splitlines()[-1] if res.stderr.strip() else res.returncode}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--baseline", default="/work/main", help="tree to compare against (PYTHONPATH)")
+    ap.add_argument("--vehicles", default=",".join(VEHICLES), help="comma-separated bundled vehicles")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds per tree")
+    ap.add_argument("--repeats", type=int, default=5, help="timed loops per round")
+    ap.add_argument("--calls", type=int, default=100, help="beats per timed loop")
+    args = ap.parse_args(argv)
+    vehicles = args.vehicles.split(",")
+    trees = {"before": Path(args.baseline), "after": HERE}
+    results: dict[str, list[dict]] = {k: [] for k in trees}
+    for _ in range(args.rounds):
+        for label, tree in trees.items():
+            results[label].append(run_tree(tree, vehicles, args.repeats, args.calls))
+    median = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
+    print(f"one-beat map per beat, median over {args.rounds} rounds (load average {os.getloadavg()[0]:.1f} "
+          f"on {os.cpu_count()} cores; a shared machine)")
+    print(f"{'vehicle':16s} {'tree':7s} {'averaged µs':>12s} {'resolved µs':>12s} {'ratio':>6s} "
+          f"{'(wall a/r µs)':>15s}  {'build 1st a/r s':>16s}  {'build 2nd a/r s':>16s}")
+    for name in vehicles:
+        for label in trees:
+            get = lambda fid, key: median([r[f"{name}/{fid}"][key] for r in results[label]])  # noqa: E731
+            a, r = get("averaged", "cpu"), get("resolved", "cpu")
+            print(f"{name:16s} {label:7s} {a * 1e6:12.0f} {r * 1e6:12.0f} {a / r:6.2f} "
+                  f"{get('averaged', 'wall') * 1e6:7.0f}/{get('resolved', 'wall') * 1e6:<7.0f}  "
+                  f"{get('averaged', 'build_first'):7.2f}/{get('resolved', 'build_first'):<8.2f}  "
+                  f"{get('averaged', 'build_second'):7.2f}/{get('resolved', 'build_second'):<8.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,168 @@
+#!/usr/bin/env python
+"""Wall and CPU time of the main job, per phase, with the startup and per-beat costs.
+
+For each tree (this one, "after", and ``--baseline``, "before": default /work/main, the
+code before the speed work), in the same run and in child processes with ``PYTHONPATH``
+set to the tree:
+
+1. ``mavctl report fruit_fly`` and ``mavctl report --all`` (``mavctl.cli.main`` in the
+   child, output to a temporary directory), with wall and CPU time per phase — the
+   functions of the pipeline wrapped wherever they are referenced: closed-loop simulation
+   (``simulate``), controller design (``design_for``), loop margins, frequency evidence, the
+   Monte Carlo, PDF pages (``Figure.savefig``), the imports, and the rest — and the mean
+   number of busy cores: the CPU time of the child and everything it waited for (pool
+   workers), over the wall time;
+2. the startup: median wall time of 5 runs each of ``mavctl --help`` and of a bad-input
+   error (``mavctl verify /no/such/file lqr``, exit 2), through the console entry
+   (``python -m mavctl``: the supervised child process included);
+3. the averaged against the resolved model per beat (:mod:`benchmarks.averaged`, fruit fly).
+
+The machine is shared: its load average is printed with the tables.  Run
+``python benchmarks/report.py`` (``--help``; ``--skip-all`` leaves out ``report --all``,
+``--all-trees after`` runs it on this tree only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+
+#: phase name -> (module, attribute) of the functions timed; each is wrapped in every mavctl
+#: module that holds a reference to it
+PHASES = {
+    "simulate": ("mavctl.closed_loop", "simulate"),
+    "design": ("mavctl.controllers", "design_for"),
+    "margins": ("mavctl.robustness", "loop_margins"),
+    "frequency": ("mavctl.frequency", "frequency_evidence"),
+    "monte_carlo": ("mavctl.robustness", "monte_carlo"),
+}
+
+CHILD = r"""
+import atexit, importlib, json, os, sys, time
+t0, c0 = time.perf_counter(), time.process_time()
+totals = {}
+def wrap(name, f):
+    def timed(*a, **k):
+        w, c = time.perf_counter(), time.process_time()
+        try:
+            return f(*a, **k)
+        finally:
+            t = totals.setdefault(name, [0.0, 0.0, 0])
+            t[0] += time.perf_counter() - w; t[1] += time.process_time() - c; t[2] += 1
+    return timed
+import mavctl.report, mavctl.cli
+totals["imports"] = [time.perf_counter() - t0, time.process_time() - c0, 1]
+for name, (mod, attr) in PHASES.items():
+    try:
+        f = getattr(importlib.import_module(mod), attr)
+    except (ImportError, AttributeError):
+        continue
+    w = wrap(name, f)
+    for m in [m for k, m in list(sys.modules.items()) if k.startswith("mavctl") and m is not None]:
+        for key, value in list(vars(m).items()):
+            if value is f:
+                setattr(m, key, w)
+from matplotlib.figure import Figure
+Figure.savefig = wrap("pdf_pages", Figure.savefig)
+def dump():
+    totals["total"] = [time.perf_counter() - t0, time.process_time() - c0, 1]
+    with open(os.environ["MAVCTL_BENCH_OUT"], "w") as fh:
+        json.dump(totals, fh)
+atexit.register(dump)
+from mavctl.cli import main
+sys.exit(main(ARGV))
+"""
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_report(tree: Path, argv: list[str], workdir: Path) -> dict:
+    """One report command in a child process: phases {name: [wall, cpu, calls]}, wall, cpu."""
+    out = workdir / "phases.json"
+    env = {**os.environ, "PYTHONPATH": str(tree), "MAVCTL_BENCH_OUT": str(out)}
+    code = CHILD.replace("PHASES.items()", repr(PHASES) + ".items()").replace("ARGV", repr(argv))
+    cpu0, wall0 = _children_cpu(), time.perf_counter()
+    res = subprocess.run([sys.executable, "-c", code], env=env, cwd=workdir, capture_output=True, text=True)
+    wall, cpu = time.perf_counter() - wall0, _children_cpu() - cpu0
+    if res.returncode not in (0, 1):
+        raise SystemExit(f"{tree}: mavctl {' '.join(argv)} exited {res.returncode}: {res.stderr.strip()[-500:]}")
+    return {"phases": json.loads(out.read_text()), "wall": wall, "cpu": cpu}
+
+
+def startup(tree: Path, argv: list[str], runs: int = 5) -> tuple[float, int]:
+    """Median wall time [s] of ``python -m mavctl ARGV`` and its exit status."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    times, code = [], None
+    for _ in range(runs):
+        t = time.perf_counter()
+        res = subprocess.run([sys.executable, "-m", "mavctl", *argv], env=env, capture_output=True)
+        times.append(time.perf_counter() - t)
+        code = res.returncode
+    return statistics.median(times), code
+
+
+def print_report(label: str, tree_label: str, r: dict) -> None:
+    wall, cpu = r["wall"], r["cpu"]
+    print(f"\n{label} [{tree_label}]: {wall:.1f} s wall, {cpu:.1f} CPU-s, mean busy cores {cpu / wall:.2f}")
+    phases = r["phases"]
+    timed = sum(v[0] for k, v in phases.items() if k not in ("total", "imports"))
+    rows = [(k, v) for k, v in phases.items() if k != "total"]
+    rest = phases["total"][0] - phases["imports"][0] - timed
+    print(f"  {'phase':12s} {'wall s':>8s} {'CPU s':>8s} {'calls':>6s}")
+    for k, (w, c, n) in sorted(rows, key=lambda kv: -kv[1][0]):
+        print(f"  {k:12s} {w:8.1f} {c:8.1f} {n:6d}")
+    print(f"  {'rest':12s} {rest:8.1f}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--baseline", default="/work/main", help="the tree before (PYTHONPATH)")
+    ap.add_argument("--skip-all", action="store_true", help="leave out `mavctl report --all`")
+    ap.add_argument("--all-trees", choices=("both", "after"), default="both",
+                    help="trees that run `report --all` (default both)")
+    args = ap.parse_args(argv)
+    trees = {"before": Path(args.baseline), "after": HERE}
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start (shared)")
+
+    print("\nstartup, median of 5 (python -m mavctl …, wall s):")
+    for label, tree in trees.items():
+        h, _ = startup(tree, ["--help"])
+        e, code = startup(tree, ["verify", "/no/such/file", "lqr"])
+        print(f"  {label:7s} --help {h:.2f} s   bad input (exit {code}) {e:.2f} s")
+
+    sys.path.insert(0, str(HERE / "benchmarks"))
+    import averaged
+
+    print("\naveraged vs resolved, fruit fly, one-beat map (CPU µs per beat):")
+    for label, tree in trees.items():
+        m = averaged.run_tree(tree, ["fruit_fly"], 5, 100)
+        a, r = m["fruit_fly/averaged"]["cpu"], m["fruit_fly/resolved"]["cpu"]
+        print(f"  {label:7s} averaged {a * 1e6:.0f} µs, resolved {r * 1e6:.0f} µs, ratio {a / r:.2f}")
+
+    jobs = [("mavctl report fruit_fly", ["report", "fruit_fly", "-o", "fruit_fly.pdf", "--quiet"], list(trees))]
+    if not args.skip_all:
+        jobs.append(("mavctl report --all", ["report", "--all", "--quiet"],
+                     list(trees) if args.all_trees == "both" else ["after"]))
+    for title, cmd, labels in jobs:
+        for label in labels:
+            with tempfile.TemporaryDirectory() as tmp:
+                print_report(title, label, run_report(trees[label], cmd, Path(tmp)))
+    print(f"\nload average {os.getloadavg()[0]:.1f} at the end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
