@@ -102,16 +102,19 @@ def run_report(tree: Path, argv: list[str], workdir: Path) -> dict:
     return {"phases": json.loads(out.read_text()), "wall": wall, "cpu": cpu}
 
 
-def startup(tree: Path, argv: list[str], runs: int = 5) -> tuple[float, int]:
-    """Median wall time [s] of ``python -m mavctl ARGV`` and its exit status."""
+def startup(tree: Path, argv: list[str], runs: int = 5) -> tuple[float, float, int]:
+    """Median wall and CPU time [s] of ``python -m mavctl ARGV`` (run outside any tree) and its
+    exit status."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    times, code = [], None
-    for _ in range(runs):
-        t = time.perf_counter()
-        res = subprocess.run([sys.executable, "-m", "mavctl", *argv], env=env, capture_output=True)
-        times.append(time.perf_counter() - t)
-        code = res.returncode
-    return statistics.median(times), code
+    times, cpus, code = [], [], None
+    with tempfile.TemporaryDirectory() as cwd:  # `python -m` puts the cwd first on sys.path
+        for _ in range(runs):
+            t, c = time.perf_counter(), _children_cpu()
+            res = subprocess.run([sys.executable, "-m", "mavctl", *argv], env=env, capture_output=True, cwd=cwd)
+            times.append(time.perf_counter() - t)
+            cpus.append(_children_cpu() - c)
+            code = res.returncode
+    return statistics.median(times), statistics.median(cpus), code
 
 
 def print_report(label: str, tree_label: str, r: dict) -> None:
@@ -137,11 +140,11 @@ def main(argv=None) -> int:
     trees = {"before": Path(args.baseline), "after": HERE}
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start (shared)")
 
-    print("\nstartup, median of 5 (python -m mavctl …, wall s):")
+    print("\nstartup, median of 5 (python -m mavctl …; wall s, CPU s):")
     for label, tree in trees.items():
-        h, _ = startup(tree, ["--help"])
-        e, code = startup(tree, ["verify", "/no/such/file", "lqr"])
-        print(f"  {label:7s} --help {h:.2f} s   bad input (exit {code}) {e:.2f} s")
+        h, hc, _ = startup(tree, ["--help"])
+        e, ec, code = startup(tree, ["verify", "/no/such/file", "lqr"])
+        print(f"  {label:7s} --help {h:.2f} s ({hc:.2f} CPU-s)   bad input (exit {code}) {e:.2f} s ({ec:.2f} CPU-s)")
 
     sys.path.insert(0, str(HERE / "benchmarks"))
     import averaged

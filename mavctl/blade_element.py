@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+import functools
 from functools import cached_property
 
 import casadi as ca
@@ -367,6 +368,30 @@ def kinematics_from_vector(x) -> kin.Kinematics:
     return kin.Kinematics(x[0], wings[0], wings[1])
 
 
+#: CasADi functions of strip models, by (model, name): equal models (the plants of one
+#: vehicle, one per controller) build each once; the oldest are dropped past the limit
+_SHARED_FUNCTIONS: dict = {}
+_SHARED_LIMIT = 64
+
+
+def _shared_between_equal_models(build):
+    """A read-only property computed once per *equal* model (not per instance)."""
+    name = build.__name__
+
+    @functools.wraps(build)
+    def get(self):
+        key = (self, name)
+        value = _SHARED_FUNCTIONS.get(key)
+        if value is None:
+            value = build(self)
+            if len(_SHARED_FUNCTIONS) >= _SHARED_LIMIT:
+                _SHARED_FUNCTIONS.pop(next(iter(_SHARED_FUNCTIONS)))
+            _SHARED_FUNCTIONS[key] = value
+        return value
+
+    return property(get)
+
+
 @dataclass(frozen=True)
 class BladeElementModel:
     """The strip model of a vehicle's wing pair, with symbolic averages and Jacobians.
@@ -421,14 +446,14 @@ class BladeElementModel:
             total = [a + b for a, b in zip(total, part)]
         return ca.vertcat(*total)
 
-    @cached_property
+    @_shared_between_equal_models
     def instantaneous(self) -> ca.Function:
         """CasADi ``wrench(phase, velocity[6], params[9]) -> [6]`` at one phase of the beat."""
         phase, nu, x = ca.SX.sym("phase"), ca.SX.sym("velocity", 6), ca.SX.sym("params", len(PARAMETERS))
         return ca.Function("instantaneous_wrench", [phase, nu, x], [self._instantaneous_total(phase, nu, x)],
                            ["phase", "velocity", "params"], ["wrench"])
 
-    @cached_property
+    @_shared_between_equal_models
     def instantaneous_on_halfstroke(self) -> ca.Function:
         """CasADi ``wrench(phase, halfstroke_phase, velocity[6], params[9]) -> [6]``: the
         instantaneous wrench with each wing on the half-stroke that ``halfstroke_phase`` is
@@ -442,7 +467,7 @@ class BladeElementModel:
                            [self._instantaneous_total(phase, nu, x, half)],
                            ["phase", "halfstroke_phase", "velocity", "params"], ["wrench"])
 
-    @cached_property
+    @_shared_between_equal_models
     def averaged(self) -> ca.Function:
         """CasADi ``wrench(velocity[6], params[9]) -> [6]``: the cycle average.
 
@@ -467,7 +492,7 @@ class BladeElementModel:
                     total = [a + (share * float(wk)) * b for a, b in zip(total, part)]
         return ca.Function("averaged_wrench", [nu, x], [ca.vertcat(*total)], ["velocity", "params"], ["wrench"])
 
-    @cached_property
+    @_shared_between_equal_models
     def averaged_jacobians(self) -> ca.Function:
         """CasADi ``(velocity, params) -> (wrench, ∂wrench/∂velocity [6×6], ∂wrench/∂params [6×9])``."""
         nu = ca.SX.sym("velocity", 6)
