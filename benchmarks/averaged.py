@@ -16,6 +16,26 @@ CasADi runs in one thread, so this is what a busy core pays; the wall time is pr
 beside it) in µs, and the averaged ÷ resolved ratio.
 
 Run ``python benchmarks/averaged.py`` (``--help`` for the options).
+
+Recorded run
+------------
+``--rounds 1 --repeats 5 --calls 50``, the 2-core development machine shared with other
+jobs (load average 6.8); CPU µs per beat, averaged/resolved, and the build time of the
+second plant of a vehicle [s]::
+
+    vehicle          before: avg   res  ratio  2nd build    after: avg   res  ratio  2nd build
+    fruit_fly                422   278   1.52  1.75/0.48           194   243   0.80  0.00/0.00
+    hawkmoth                 415   272   1.53  1.91/0.29           313   229   1.36  0.00/0.00
+    stalk_eyed_fly           400   267   1.50  1.01/0.24           186   237   0.79  0.00/0.00
+    bumblebee                374   279   1.34  0.85/0.25           181   222   0.82  0.00/0.00
+
+The averaged model evaluates its cycle average (2 wings × 2 half-strokes × 12 nodes × 4
+strips) at every RK4 stage: 4 or 8 times a beat, against the resolved model's 72 single
+phases; a beat at ≤ ¼ of a resolved one needs one averaged-wrench evaluation a beat.  A
+scheme that does that (the wrench at a predicted mid-beat airspeed, linear in the airspeed
+about it with the hover Jacobian) was tried and measured 10× less accurate than these
+RK4 steps (0.1 U / 0.1 rad, 20 beats: 3.6e-3 against 3.1e-4 of the fine reference for the
+fruit fly, 4e-2 for the hawkmoth), so it is not used.
 """
 
 from __future__ import annotations
