@@ -20,6 +20,20 @@ set to the tree:
 The machine is shared: its load average is printed with the tables.  Run
 ``python benchmarks/report.py`` (``--help``; ``--skip-all`` leaves out ``report --all``,
 ``--all-trees after`` runs it on this tree only).
+
+Recorded run
+------------
+``--baseline`` = the speed branch's base (d87b6d6), the 2-core machine shared with other
+jobs (load average 2.1–2.7 during the run), wall [s] / CPU [s]::
+
+                                      before            after
+    mavctl --help                      0.25 / 0.25       0.21 / 0.21
+    verify /no/such/file lqr (exit 2)  1.96 / 1.87       0.26 / 0.25
+    averaged ÷ resolved, per beat      375 ÷ 260 µs      159 ÷ 201 µs (fruit fly, CPU)
+    report fruit_fly                   38.0 / 39.0       36.0 / 35.4   (simulate 25.2 → 21.8 CPU-s)
+    report --all                      194.2 / 168.1     123.1 / 123.4  (simulate 109.4 → 84.9 CPU-s)
+
+Mean busy cores stay at ~1: the job graph (several cores) is not part of this branch.
 """
 
 from __future__ import annotations
