@@ -18,8 +18,8 @@ from ._cli_types import check_scheduler
 from ._json import dumps
 from ._output import report_targets
 from .errors import ArgumentError, MavctlError
-from .formatting import (format_analysis, format_design, format_floquet, format_periodic_trim, format_plant,
-                         format_trim, format_verification)
+from .formatting import (design_summary, format_analysis, format_design, format_floquet, format_periodic_trim,
+                         format_plant, format_trim, format_verification)
 from .signals import parse_fidelities
 from .vehicle import load_vehicle
 
@@ -114,7 +114,7 @@ def cmd_design(args: argparse.Namespace) -> int:
     from .controllers import design_for
 
     controller = design_for(args.plant, args.spec)
-    data = controller.to_dict()
+    data = {**controller.to_dict(), "spec": design_summary(controller)}
     if args.floquet_check:
         _floquet_check(controller.plant)
     if args.json:

@@ -196,26 +196,222 @@ def format_plant(plant, data: dict, dominant: dict, discrete: bool = False) -> s
     return "\n".join(lines + _plant_analysis_lines(plant, dominant))
 
 
-def format_design(controller, data: dict) -> str:
-    """The text ``mavctl design`` prints: ``data`` is ``controller.to_dict()``."""
+# -- mavctl design ------------------------------------------------------------------------
+
+#: entries below this share of a table's largest |entry| are round-off and print as 0
+ROUNDOFF: float = 1e-12
+
+#: what each design model is, in a few words
+_DESIGN_MODELS = {"analytical": "A from the paper's closed forms at trim",
+                  "blade-element": "A: the strip model's exact Jacobian at trim",
+                  "floquet": "the resolved model's once-per-wingbeat monodromy plant"}
+#: the Bryson groups of the spec's [weights]: (first design state, the spec's unit)
+_WEIGHT_GROUPS = {"velocity": ("u", "U"), "rate": ("p", "rad/beat"), "attitude": ("phi_b", "deg"),
+                  "heading": ("psi_b", "deg"), "position": ("x", "R"), "position_integral": ("integral_x", "R·beats")}
+_SI_UNITS = {"velocity": "m/s", "rate": "rad/s", "attitude": "rad", "heading": "rad", "position": "m",
+             "position_integral": "m·s"}
+
+
+def roundoff_zero(values, relative: float = ROUNDOFF) -> np.ndarray:
+    """``values`` with every entry below ``relative`` × the largest |entry| replaced by 0 (round-off).
+
+    Complex arrays: the real and the imaginary parts are judged against the largest |entry|."""
+    a = np.asarray(values)
+    scale = float(np.max(np.abs(a))) if a.size else 0.0
+    cut = lambda x: np.where(np.abs(x) < relative * scale, 0.0, x)  # noqa: E731
+    return cut(a.real) + 1j * cut(a.imag) if np.iscomplexobj(a) else cut(a.astype(float))
+
+
+def aligned_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str | None = None,
+                  indent: str = "  ") -> list[str]:
+    """``header`` and ``rows`` as aligned lines: each column as wide as its widest cell, two
+    spaces apart, aligned as ``align`` says per column ("l" left, "r" right; default: the first
+    column left, the others right); no trailing spaces."""
+    table = [list(header)] + [list(r) for r in rows]
+    align = align or "l" + "r" * (len(header) - 1)
+    widths = [max(len(r[k]) for r in table) for k in range(len(header))]
+    return [(indent + "  ".join(c.ljust(w) if a == "l" else c.rjust(w) for c, w, a in zip(r, widths, align))).rstrip()
+            for r in table]
+
+
+def _field_lines(pairs: Sequence[tuple[str, str]], indent: str = "  ") -> list[str]:
+    """Name-value lines, the values starting in one column."""
+    width = max(len(k) for k, _ in pairs)
+    return [f"{indent}{k:<{width}}  {v}" for k, v in pairs]
+
+
+def _spec_weights(controller, spec) -> dict:
+    """The spec's Bryson excursions: the spec's value and unit, and in SI (from Q and R)."""
+    from .controllers.base import bryson_weights
+
+    Q, R = bryson_weights(controller.plant, spec, controller.integral)
+    states = controller.states
+    out = {}
+    for group, (state, unit) in _WEIGHT_GROUPS.items():
+        if state not in states:
+            continue
+        value = getattr(spec.weights, group)
+        out[group] = {"value": math.degrees(value) if unit == "deg" else value, "unit": unit,
+                      "si": float(1 / math.sqrt(Q[states.index(state), states.index(state)])),
+                      "si_unit": _SI_UNITS[group]}
+    out["input"] = {"value": spec.weights.input, "unit": "× half range",
+                    "si": {n: float(1 / math.sqrt(R[j, j])) for j, n in enumerate(controller.inputs)}}
+    return out
+
+
+def _solver_fields(controller, data: dict) -> dict:
+    """The MPC's or NMPC's horizon, bounds and solver settings (empty for a linear law)."""
+    if controller.kind == "mpc":
+        s = controller.design.settings
+        return {"mpc": {"horizon": data["horizon"], "attitude_bound_deg": math.degrees(data["attitude_bound"]),
+                        "soft_constraints": data["soft_constraints"], "soft_penalty": data["soft_penalty"],
+                        "rate_limits": data["rate_limits"], "solver": data["solver"],
+                        "eps_abs": float(s["eps_abs"]), "eps_rel": float(s["eps_rel"]),
+                        "max_iterations": int(s["max_iter"]), "qp_variables": data["qp_variables"],
+                        "qp_rows": data["qp_rows"]}}
+    if controller.kind == "nmpc":
+        o = controller.design.options
+        return {"nmpc": {"horizon": int(o.horizon), "attitude_bound_deg": math.degrees(o.attitude_bound),
+                         "soft_penalty": float(o.soft_penalty), "rate_limits": bool(o.rate_limits),
+                         "solver": o.solver, "qpsol": data["qpsol"], "hessian": data["hessian"],
+                         "max_iterations": int(o.max_iterations), "tolerance": float(o.tolerance),
+                         "prediction_model": data["prediction_model"], "wrench_model": o.wrench_model,
+                         "integrator": o.integrator, "substeps": int(o.substeps), "jit": bool(data["jit"])}}
+    return {}
+
+
+def design_summary(controller) -> dict:
+    """The spec behind a designed controller, JSON-ready, as ``mavctl design`` shows it: type,
+    design model, sample time, integral action, Bryson weights (the spec's value and unit and
+    the SI excursion), the input ranges and rate limits, and for MPC and NMPC the horizon,
+    bounds and solver settings.  ``spec`` is None for a gain designed elsewhere."""
+    data = controller.to_dict()
+    spec = controller.spec
+    out = {"type": controller.kind, "design_model": controller.design_model_name,
+           "sample_wingbeats": controller.sample_wingbeats, "sample_time_s": controller.dt,
+           "integral_action": controller.integral, "spec": None if spec is None else spec.path,
+           "inputs": controller.plant.limits.to_dict()}
+    if spec is not None:
+        out["weights"] = _spec_weights(controller, spec)
+        for name, si in out["weights"]["input"]["si"].items():
+            out["inputs"][name]["bryson_excursion"] = si
+        if controller.kind == "pole_placement":
+            out["poles"] = {"placement": spec.poles.placement,
+                            **{a: dict(vars(spec.axis(a))) for a in ("heave", "longitudinal", "lateral")}}
+    return {**out, **_solver_fields(controller, data)}
+
+
+def _spec_lines(controller, summary: dict) -> list[str]:
     plant = controller.plant
-    plane = data["eigenvalue_plane"]
-    lines = [f"{plant.vehicle.name}: {data['type']} controller '{data['controller']}' "
-             f"({'discrete, dt = ' + format(controller.dt, '.6g') + ' s' if controller.dt else 'continuous'}; "
-             f"design model: {plant.method}; integral action: {'yes' if controller.integral else 'no'})",
-             f"  stable: {'yes' if controller.stable else 'NO'}", "",
-             "Gain K (u = -K x; SI)"]
-    lines += matrix_lines(controller.K, controller.inputs, controller.states, width=11)
-    lines += ["", f"Closed-loop eigenvalues ({plane}-plane; and as s/n per wingbeat)"]
-    ev = sorted(np.asarray(controller.closed_loop_eigenvalues, dtype=complex),
-                key=lambda z: (-abs(z) if plane == "z" else z.real, z.imag))
+    dt = controller.dt
+    beats = summary["sample_wingbeats"]
+    timing = (f"{beats} wingbeat{'s' if beats != 1 else ''} = {fmt_number(dt)} s (discrete)" if dt is not None
+              else f"continuous design, run once per wingbeat ({fmt_number(plant.dt)} s)")
+    model = summary["design_model"]
+    pairs = [("type", summary["type"]), ("design model", f"{model} ({_DESIGN_MODELS.get(model, model)})"),
+             ("sample time", timing), ("integral action", "yes (x, y, z)" if summary["integral_action"] else "no"),
+             ("spec file", summary["spec"] or "none (a gain designed elsewhere)")]
+    lines = ["Spec"] + _field_lines(pairs)
+    weights = summary.get("weights")
+    if weights is None:
+        return lines
+    if controller.kind == "pole_placement":
+        lines += ["", "Bryson weights: not used by pole placement (its targets below)"]
+    else:
+        rows = [[g, f"{fmt_number(w['value'])} {w['unit']}", fmt_number(w["si"]), w["si_unit"]]
+                for g, w in weights.items() if g != "input"]
+        rows.append(["input", f"{fmt_number(weights['input']['value'])} {weights['input']['unit']}",
+                     "per input:", "Inputs table"])
+        lines += ["", "Bryson weights (largest allowed excursion; Q = 1/x², R = 1/u²)"]
+        lines += aligned_table(["group", "spec", "SI", "unit"], rows, align="lrrl")
+    return lines
+
+
+def _input_lines(controller, summary: dict) -> list[str]:
+    limits = summary["inputs"]
+    enforced = summary.get("mpc", summary.get("nmpc", {})).get("rate_limits")
+    note = "" if enforced is None else f"; rate limits {'enforced' if enforced else 'not enforced'} by the solver"
+    header = ["input", "min", "max", "rate limit", "unit", "Bryson excursion"]
+    rows = []
+    for name, lim in limits.items():
+        rate = "none" if not math.isfinite(lim["rate"]) else fmt_number(lim["rate"])
+        rows.append([name, fmt_number(lim["min"]), fmt_number(lim["max"]), rate, lim["unit"] or "-",
+                     fmt_number(lim.get("bryson_excursion"))])
+    return [f"Inputs: range about trim and rate limit (per s), SI{note}"] + aligned_table(header, rows, "lrrrlr")
+
+
+def _solver_lines(summary: dict) -> list[str]:
+    if "mpc" in summary:
+        m = summary["mpc"]
+        return ["MPC (linear, condensed QP, OSQP)"] + _field_lines([
+            ("horizon", f"{m['horizon']} samples; terminal cost: the discrete LQR Riccati solution"),
+            ("attitude bound", f"|phi_b|, |theta_b| ≤ {fmt_number(m['attitude_bound_deg'])} deg, "
+                               + (f"soft (penalty {fmt_number(m['soft_penalty'])})" if m["soft_constraints"]
+                                  else "hard")),
+            ("input bounds", "the input ranges above" + (" and rate limits" if m["rate_limits"] else "")),
+            ("solver", f"{m['solver']}: eps_abs {fmt_number(m['eps_abs'])}, eps_rel {fmt_number(m['eps_rel'])}, "
+                       f"at most {m['max_iterations']} iterations per sample"),
+            ("QP size", f"{m['qp_variables']} variables, {m['qp_rows']} constraint rows")])
+    if "nmpc" in summary:
+        m = summary["nmpc"]
+        solver = m["solver"] + (f" (QP solver {m['qpsol']})" if m["qpsol"] else "")
+        iters = "1 per sample (real-time iteration)" if m["max_iterations"] == 1 else f"at most {m['max_iterations']}"
+        return ["NMPC (nonlinear, multiple shooting, CasADi)"] + _field_lines([
+            ("horizon", f"{m['horizon']} samples; terminal cost: the discrete LQR Riccati solution"),
+            ("prediction", m["prediction_model"]),
+            ("attitude bound", f"|phi_b|, |theta_b| ≤ {fmt_number(m['attitude_bound_deg'])} deg, soft "
+                               f"(penalty {fmt_number(m['soft_penalty'])})"),
+            ("input bounds", "the input ranges above" + (" and rate limits" if m["rate_limits"] else "")),
+            ("solver", f"{solver}, Hessian {m['hessian']}, tolerance {fmt_number(m['tolerance'])}"),
+            ("iterations", iters), ("jit", "yes" if m["jit"] else "no")])
+    return []
+
+
+def _pole_lines(summary: dict) -> list[str]:
+    poles = summary.get("poles")
+    if poles is None:
+        return []
+    rows = [[axis, fmt_number(a["damping_ratio"]), fmt_number(a["natural_frequency"]),
+             fmt_number(a["settling_wingbeats"]), fmt_number(a["position_frequency"]), fmt_number(a["spread"])]
+            for axis, a in poles.items() if axis != "placement"]
+    header = ["axis", "ζ", "ω_n [rad/beat]", "settling [beats]", "position [rad/beat]", "spread"]
+    return [f"Pole targets (placement: {poles['placement']}; – = from the open loop)"] + aligned_table(header, rows)
+
+
+def _gain_lines(controller) -> list[str]:
+    K = roundoff_zero(controller.K)
+    rows = [[state] + [fmt_number(float(x)) for x in K[:, j]] for j, state in enumerate(controller.states)]
+    return (["Gain K (u = -K x, SI), one row per state, one column per input; "
+             f"|entries| < {ROUNDOFF:g} × the largest shown as 0"]
+            + aligned_table(["state"] + list(controller.inputs), rows))
+
+
+def _eigenvalue_lines(controller, plane: str) -> list[str]:
+    ev = np.asarray(controller.closed_loop_eigenvalues, dtype=complex)
+    ev = roundoff_zero(ev)
+    ev = sorted((z for z in ev if z.imag >= 0), key=lambda z: (-abs(z) if plane == "z" else z.real, z.imag))
     dt = controller.dt if plane == "z" else None
-    for z, s_over_n in zip(ev, per_wingbeat(ev, plant.flap_frequency, dt)):
-        lines.append(f"  {z.real:12.6g} {z.imag:+12.6g}j    s/n = {s_over_n.real:9.4f} {s_over_n.imag:+9.4f}j")
-    for key in ("riccati_residual", "placement_error"):
-        if key in data:
-            lines.append(f"  {key.replace('_', ' ')}: {data[key]:.2e}")
-    return "\n".join(lines)
+    per_beat = roundoff_zero(per_wingbeat(ev, controller.plant.flap_frequency, dt)) if ev else []
+    rows = [[fmt_eigenvalue(z), fmt_number(abs(z)), fmt_eigenvalue(s)] for z, s in zip(ev, per_beat)]
+    return ([f"Closed-loop eigenvalues ({plane}-plane; conjugate pairs once; s/n per wingbeat)"]
+            + aligned_table([f"{plane}", f"|{plane}|", "s/n"], rows, align="rrr"))
+
+
+def format_design(controller, data: dict) -> str:
+    """The text ``mavctl design`` prints: ``data`` is ``controller.to_dict()`` with the
+    :func:`design_summary` under ``"spec"`` (computed here if missing)."""
+    summary = data.get("spec") or design_summary(controller)
+    plane = data["eigenvalue_plane"]
+    lines = [f"{controller.plant.vehicle.name}: {data['type']} controller '{data['controller']}' "
+             f"(stable: {'yes' if controller.stable else 'NO'})", ""]
+    for block in (_spec_lines(controller, summary), _pole_lines(summary), _input_lines(controller, summary),
+                  _solver_lines(summary), _gain_lines(controller),
+                  _eigenvalue_lines(controller, plane)):
+        if block:
+            lines += block + [""]
+    lines += [f"{key.replace('_', ' ')}: {fmt_number(data[key], 3)}" for key in ("riccati_residual", "placement_error")
+              if key in data]
+    return "\n".join(lines).rstrip("\n")
 
 
 def _run_table_lines(result) -> tuple[list[str], int]:
