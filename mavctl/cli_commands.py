@@ -18,8 +18,8 @@ from ._cli_types import check_scheduler
 from ._json import dumps
 from ._output import report_targets
 from .errors import ArgumentError, MavctlError
-from .formatting import (design_summary, format_analysis, format_design, format_floquet, format_periodic_trim,
-                         format_plant, format_trim, format_verification)
+from .formatting import (format_analysis, format_floquet, format_periodic_trim, format_plant, format_trim,
+                         format_verification)
 from .signals import parse_fidelities
 from .vehicle import load_vehicle
 
@@ -112,6 +112,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
 def cmd_design(args: argparse.Namespace) -> int:
     from .controllers import design_for
+    from .design_text import design_summary, format_design
 
     controller = design_for(args.plant, args.spec)
     data = {**controller.to_dict(), "spec": design_summary(controller)}

@@ -13,8 +13,8 @@ import pytest
 
 from mavctl import cli
 from mavctl.controllers import Controller, design, load_spec
-from mavctl.formatting import (ROUNDOFF, aligned_table, design_summary, fmt_number, format_design,
-                               roundoff_zero)
+from mavctl.design_text import design_summary, format_design
+from mavctl.formatting import ROUNDOFF, aligned_table, fmt_number, roundoff_zero
 
 
 def text_of(controller) -> str:
