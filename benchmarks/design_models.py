@@ -83,6 +83,12 @@ def format_row(r: Row) -> str:
             f"({r.resolved_passed}/{r.resolved_runs} resolved) | {r.seconds:.0f} s |")
 
 
+def _share(row: Row, best: dict[tuple[str, str], float]) -> float:
+    """The row's envelope as a fraction of the best design model's for its vehicle and controller."""
+    top = best[(row.vehicle, row.controller)]
+    return row.gust_U / top if top else 1.0
+
+
 def worst_cases(rows: list[Row]) -> list[str]:
     """Per controller and model: the smallest envelope over the vehicles as a share of the
     vehicle's best model, and the fewest verify passes."""
@@ -95,11 +101,12 @@ def worst_cases(rows: list[Row]) -> list[str]:
     for spec in dict.fromkeys(r.controller for r in rows):
         for model in dict.fromkeys(r.design_model for r in rows if r.controller == spec):
             mine = [r for r in rows if r.controller == spec and r.design_model == model]
-            share = min(mine, key=lambda r: r.gust_U / best[(r.vehicle, r.controller)] if best[(r.vehicle, r.controller)] else 1.0)
-            ratio = share.gust_U / best[(share.vehicle, spec)] if best[(share.vehicle, spec)] else 1.0
-            fewest = min(mine, key=lambda r: r.passed)
+            share = min(mine, key=lambda r: _share(r, best))
+            ratio = _share(share, best)
+            fewest = min(mine, key=lambda r: r.passed / r.runs)
+            where = "every vehicle" if all(r.passed == fewest.passed for r in mine) else fewest.vehicle
             lines.append(f"| {spec} | {model} | {ratio:.3f} ({share.vehicle}) | {fewest.passed}/{fewest.runs} "
-                         f"({fewest.vehicle}) |")
+                         f"({where}) |")
     return lines
 
 
