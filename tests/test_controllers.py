@@ -486,8 +486,9 @@ def test_design_cli_json(plants):
     assert len(ev) == 15 and data["eigenvalue_plane"] == "z"
     assert np.abs(ev).max() < 1
     assert data["stable"] is True
-    # the reported eigenvalues are those of the reported gain on the discrete design plant
-    A, B, _dt = design_plant(plants("fruit_fly"), True, True)
+    # the reported eigenvalues are those of the reported gain on the discrete design plant (the spec's model)
+    assert data["design_model"] == load_spec("lqr").design_model
+    A, B, _dt = design_plant(plants("fruit_fly", data["design_model"]), True, True)
     assert_same_multiset(np.linalg.eigvals(A - B @ K), ev)
 
 

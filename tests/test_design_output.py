@@ -62,7 +62,9 @@ def cell(lines: list[str], row: str, column: str) -> str:
 
 @pytest.fixture(scope="module")
 def controllers(plants):
-    return {kind: design(plants("fruit_fly"), kind) for kind in ("lqr", "pole_placement", "mpc")}
+    """The bundled specs, each designed on its own design model's plant."""
+    return {kind: design(plants("fruit_fly", load_spec(kind).design_model), kind)
+            for kind in ("lqr", "pole_placement", "mpc")}
 
 
 # -- round-off ---------------------------------------------------------------------------
@@ -96,7 +98,7 @@ def test_every_controller_shows_its_spec(controllers):
         text = text_of(c)
         spec = dict(cells(line)[0][2:] + cells(line)[1][2:] for line in block(text, "Spec"))
         assert spec["type"] == kind
-        assert spec["design model"].startswith(c.spec.design_model)
+        assert spec["design model"].startswith(f"{c.spec.design_model} (") and c.design_model_name == c.spec.design_model
         assert spec["sample time"].startswith(f"1 wingbeat = {fmt_number(c.dt)} s")
         assert spec["integral action"].startswith("yes")
 

@@ -73,7 +73,7 @@ SCHEMA: dict[str, Any] = {
     "time": String(required=False, default="discrete", choices=("discrete", "continuous")),
     "sample_wingbeats": Number(required=False, default=1, integer=True, check=in_range(1, 100),
                                doc="sample time in wingbeats"),
-    "design_model": String(required=False, default="analytical", choices=DESIGN_MODELS,
+    "design_model": String(required=False, default="blade-element", choices=DESIGN_MODELS,
                            doc="where the design plant's A comes from (floquet: the once-per-wingbeat "
                                "monodromy plant of the periodic hover)"),
     "integral_action": Bool(required=False, default=False, doc="integrate the position error (x, y, z)"),
