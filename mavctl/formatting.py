@@ -196,26 +196,31 @@ def format_plant(plant, data: dict, dominant: dict, discrete: bool = False) -> s
     return "\n".join(lines + _plant_analysis_lines(plant, dominant))
 
 
-def format_design(controller, data: dict) -> str:
-    """The text ``mavctl design`` prints: ``data`` is ``controller.to_dict()``."""
-    plant = controller.plant
-    plane = data["eigenvalue_plane"]
-    lines = [f"{plant.vehicle.name}: {data['type']} controller '{data['controller']}' "
-             f"({'discrete, dt = ' + format(controller.dt, '.6g') + ' s' if controller.dt else 'continuous'}; "
-             f"design model: {plant.method}; integral action: {'yes' if controller.integral else 'no'})",
-             f"  stable: {'yes' if controller.stable else 'NO'}", "",
-             "Gain K (u = -K x; SI)"]
-    lines += matrix_lines(controller.K, controller.inputs, controller.states, width=11)
-    lines += ["", f"Closed-loop eigenvalues ({plane}-plane; and as s/n per wingbeat)"]
-    ev = sorted(np.asarray(controller.closed_loop_eigenvalues, dtype=complex),
-                key=lambda z: (-abs(z) if plane == "z" else z.real, z.imag))
-    dt = controller.dt if plane == "z" else None
-    for z, s_over_n in zip(ev, per_wingbeat(ev, plant.flap_frequency, dt)):
-        lines.append(f"  {z.real:12.6g} {z.imag:+12.6g}j    s/n = {s_over_n.real:9.4f} {s_over_n.imag:+9.4f}j")
-    for key in ("riccati_residual", "placement_error"):
-        if key in data:
-            lines.append(f"  {key.replace('_', ' ')}: {data[key]:.2e}")
-    return "\n".join(lines)
+# -- tables ------------------------------------------------------------------------
+
+#: entries below this share of a table's largest |entry| are round-off and print as 0
+ROUNDOFF: float = 1e-12
+
+def roundoff_zero(values, relative: float = ROUNDOFF) -> np.ndarray:
+    """``values`` with every entry below ``relative`` × the largest |entry| replaced by 0 (round-off).
+
+    Complex arrays: the real and the imaginary parts are judged against the largest |entry|."""
+    a = np.asarray(values)
+    scale = float(np.max(np.abs(a))) if a.size else 0.0
+    cut = lambda x: np.where(np.abs(x) < relative * scale, 0.0, x)  # noqa: E731
+    return cut(a.real) + 1j * cut(a.imag) if np.iscomplexobj(a) else cut(a.astype(float))
+
+
+def aligned_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str | None = None,
+                  indent: str = "  ") -> list[str]:
+    """``header`` and ``rows`` as aligned lines: each column as wide as its widest cell, two
+    spaces apart, aligned as ``align`` says per column ("l" left, "r" right; default: the first
+    column left, the others right); no trailing spaces."""
+    table = [list(header)] + [list(r) for r in rows]
+    align = align or "l" + "r" * (len(header) - 1)
+    widths = [max(len(r[k]) for r in table) for k in range(len(header))]
+    return [(indent + "  ".join(c.ljust(w) if a == "l" else c.rjust(w) for c, w, a in zip(r, widths, align))).rstrip()
+            for r in table]
 
 
 def _run_table_lines(result) -> tuple[list[str], int]:
