@@ -87,6 +87,10 @@ def check_files(args: argparse.Namespace) -> None:
 
         for spec in specs:
             load_spec(spec)
+    if getattr(args, "sweep_file", None) is not None:
+        from .sweep_spec import load_sweep
+
+        load_sweep(args.sweep_file)
     if args.command != "report" and getattr(args, "plant", None) is not None:  # report checks its targets
         load_vehicle(args.plant)
 

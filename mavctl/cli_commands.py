@@ -314,7 +314,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep_report import write_outputs
     from .sweep_spec import load_sweep
 
-    spec = load_sweep(args.spec)
+    spec = load_sweep(args.sweep_file)
     folder = Path(args.output) if args.output is not None else Path("reports")
     if folder.exists() and not folder.is_dir():
         raise ArgumentError(f"-o/--output: {folder} exists and is not a directory")

@@ -252,7 +252,7 @@ def _add_sweep(sub) -> None:
                                    "each mode's eigenvalue, growth rates, controllability, the default LQR's cost "
                                    "and gust input use. Writes DIR/<name>.csv (and .parquet with pyarrow) and "
                                    "DIR/<name>.pdf (maps, stability boundaries, species, Pareto front).")
-    p.add_argument("spec", metavar="SPEC", help="sweep TOML file (e.g. sweeps/fruit_fly_hinge_amplitude.toml)")
+    p.add_argument("sweep_file", metavar="SPEC", help="sweep TOML file (e.g. sweeps/fruit_fly_hinge_amplitude.toml)")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
                    help="output directory, existing or creatable in an existing writable directory (default reports/)")
     p.add_argument("--method", choices=METHODS, default="analytical",

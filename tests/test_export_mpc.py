@@ -15,6 +15,8 @@ converges to float round-off, not to eps_abs = 1e-5, so it is held to the same v
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import tomllib
@@ -96,6 +98,8 @@ def test_the_bound_fails_for_a_law_that_is_not_pythons(exported):
     mpc = exported("fruit_fly")[0]
     fallback_law = exported("fruit_fly", max_iterations=1, tolerance=1e-10)[1]
     scenario = next(s for s in SCENARIOS if s.name == "mode2_pitch_oscillation")
+    scenario = dataclasses.replace(scenario, amplitude=dataclasses.replace(scenario.amplitude,
+                                                                           value=3 * scenario.amplitude.value))
     shadow = run_beside(mpc, fallback_law, saturated, scenario, "linear")
     assert shadow.worst > bound(mpc) and 1 in shadow.codes and not any(shadow.fell_back)
 

@@ -150,15 +150,15 @@ def _assert_stopped(code, err, took, cwd, expected=130):
 
 
 #: a command that builds CasADi models for seconds, then runs for minutes
-_LONG_RUN = ["verify", "hawkmoth", "nmpc", "--fidelity", "resolved", "--no-margins"]
+_LONG_RUN = ["verify", "hawkmoth", "nmpc", "--fidelity", "resolved", "--no-margins", "--performance-samples", "50"]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seconds", [2.0, 4.0, 6.0])
 def test_sigint_while_building_the_model_exits_130(tmp_path, seconds):
     """`verify hawkmoth nmpc` spends its first seconds building CasADi models (the strip model, its
-    trim, the NMPC's problem) and then minutes simulating, so every signal time falls inside the
-    run; CasADi alone would defer the interrupt."""
+    trim, the NMPC's problem), then simulates, then rebuilds them for each of 50 perturbed vehicles
+    (minutes), so every signal time falls inside the run; CasADi alone would defer the interrupt."""
     _assert_stopped(*_signal_after(_LONG_RUN, tmp_path, seconds), tmp_path)
 
 
@@ -169,8 +169,9 @@ def test_sigterm_exits_143(tmp_path):
 
 @pytest.mark.slow
 def test_sigint_during_a_monte_carlo_exits_130(tmp_path):
+    # the performance Monte Carlo on a pool of 2 workers: each sample re-trims a perturbed vehicle (seconds)
     _assert_stopped(*_signal_after(["verify", "fruit_fly", "lqr", "--no-margins", "--fidelity", "linear",
-                                    "--monte-carlo", "100000", "--workers", "2"], tmp_path, 15.0), tmp_path)
+                                    "--performance-samples", "200", "--workers", "2"], tmp_path, 15.0), tmp_path)
 
 
 def _kill_when_the_temporary_appears(target: Path) -> None:
