@@ -18,7 +18,7 @@ their unconstrained law, which they follow while no constraint is active, as in
 - the bandwidth at the plant input: the lowest frequency at which σ̄(S_i) rises through
   −3 dB (1/√2) from below (``bandwidth_from = "S"``), or, where S starts above −3 dB,
   the highest frequency at which σ̄(T_i) is still above −3 dB (``"T"``);
-- the disk and loop-at-a-time margins of :func:`mavctl.robustness.loop_margins`.
+- the disk and loop-at-a-time margins of :func:`mavctl.margins.loop_margins`.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np
 
 from .controllers.base import Controller, linear_design_model
 from .plant import Plant
-from .robustness import Margins, loop_margins
+from .margins import Margins, loop_margins
 from .signals import STATES
 
 __all__ = ["FrequencyEvidence", "LoopBode", "default_omega", "format_frequency", "frequency_evidence", "loop_systems",
@@ -61,7 +61,7 @@ class FrequencyEvidence:
     loops : per input name, its :class:`LoopBode`
     bandwidth : [rad/s] (NaN if undefined); bandwidth_from : "S", "T" or "" (undefined)
     bandwidth_S, bandwidth_T : both definitions [rad/s] (NaN where undefined)
-    margins : :class:`mavctl.robustness.Margins`
+    margins : :class:`mavctl.margins.Margins`
     """
 
     controller: str

@@ -25,7 +25,8 @@ from ._output import write_atomically
 from ._schema import shown_text
 from .metrics import Failure, Metrics, compute_metrics, fidelity_difference, verdict
 from .plant import Plant, build_plant
-from .robustness import Margins, MonteCarloResult, check_samples, loop_margins, monte_carlo
+from .margins import Margins, loop_margins
+from .robustness import MonteCarloResult, check_samples, monte_carlo
 from .scheduler import check_scheduler
 from .scenarios import Scenario, load_scenarios
 from .signals import INPUT_UNITS, STATE_UNITS, STATES

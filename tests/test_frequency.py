@@ -10,7 +10,7 @@ import pytest
 
 from mavctl.controllers import design_for, load_spec
 from mavctl.frequency import default_omega, format_frequency, frequency_evidence, loop_systems, plot_frequency
-from mavctl.robustness import loop_margins
+from mavctl.margins import loop_margins
 from mavctl.signals import STATE_INDEX
 
 matplotlib.use("Agg")

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from mavctl.robustness import loop_margins, monte_carlo
+from mavctl.margins import loop_margins
+from mavctl.robustness import monte_carlo
 
 from closed_loop_support import POSITION, controllers  # noqa: F401
 
