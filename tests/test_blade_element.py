@@ -13,6 +13,7 @@ import pytest
 from scipy import integrate
 
 from mavctl import blade_element as be
+from mavctl import strips as strips_mod
 from mavctl import closed_form as cf
 from mavctl import kinematics as kin
 from mavctl.errors import ArgumentError
@@ -363,7 +364,7 @@ def _jacobi_nodes(v, n):
     """The strip solver's nodes and weights for ``v`` at ``n`` nodes (as in :func:`be.strips`)."""
     from scipy import special
 
-    p, q = be._beta_fit(v.r1, v.r2)
+    p, q = strips_mod._beta_fit(v.r1, v.r2)
     x, w = special.roots_jacobi(n, q - 1.0, p - 1.0)
     return 0.5 * (1.0 + x), w
 
@@ -374,7 +375,7 @@ def test_the_strip_solver_accepts_moments_to_their_rounding_level():
     20 and 21 nodes give the same tilt to 1e-8."""
     v = load_vehicle("stalk_eyed_fly")
     target = np.array([v.r1, v.r2**2, v.r3**3])
-    tilts = {n: be._tilt(*_jacobi_nodes(v, n), target)[0] for n in (19, 20, 21)}
+    tilts = {n: strips_mod._tilt(*_jacobi_nodes(v, n), target)[0] for n in (19, 20, 21)}
     np.testing.assert_allclose(tilts[20], tilts[19], rtol=1e-8)
     np.testing.assert_allclose(tilts[20], tilts[21], rtol=1e-8)
     assert len(be.strips(v, 20).radii) == 20
@@ -385,12 +386,12 @@ def test_the_strip_solver_accepts_moments_to_their_rounding_level():
 def test_the_strip_solver_refuses_moments_that_cannot_be_carried(target):
     nodes, weights = _jacobi_nodes(FRUIT_FLY, 6)
     with pytest.raises(ArgumentError, match="no positive chord distribution on 6 nodes"):
-        be._tilt(nodes, weights, np.array(target))
+        strips_mod._tilt(nodes, weights, np.array(target))
 
 
 def test_too_few_nodes_for_the_stalk_eyed_fly_are_refused():
     """Five nodes truly cannot carry the stalk-eyed fly's moments (λ runs off); strips() then takes six."""
     v = load_vehicle("stalk_eyed_fly")
     with pytest.raises(ArgumentError, match="on 5 nodes"):
-        be._tilt(*_jacobi_nodes(v, 5), np.array([v.r1, v.r2**2, v.r3**3]))
+        strips_mod._tilt(*_jacobi_nodes(v, 5), np.array([v.r1, v.r2**2, v.r3**3]))
     assert len(be.strips(v, 5).radii) == 6
