@@ -108,8 +108,10 @@ def test_bryson_weights_in_si_are_the_spec_fractions_of_the_scales(controllers):
     v = c.plant.vehicle
     w = design_summary(c)["weights"]
     assert w["velocity"]["si"] == pytest.approx(0.1 * v.mean_flapping_speed, rel=1e-12)
-    assert w["attitude"]["value"] == pytest.approx(10) and w["attitude"]["si"] == pytest.approx(math.radians(10))
-    assert w["position"]["si"] == pytest.approx(v.wing_length, rel=1e-12)
+    spec = c.spec.weights
+    assert w["attitude"]["value"] == pytest.approx(math.degrees(spec.attitude))
+    assert w["attitude"]["si"] == pytest.approx(spec.attitude, rel=1e-12)
+    assert w["position"]["si"] == pytest.approx(spec.position * v.wing_length, rel=1e-12)
     half = 0.5 * (c.plant.limits.upper - c.plant.limits.lower)
     assert list(w["input"]["si"].values()) == pytest.approx(0.5 * half, rel=1e-12)
     table = block(text_of(c), "Bryson weights")
