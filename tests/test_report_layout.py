@@ -2,13 +2,11 @@
 specs, the scenario sizes, captions of what was run, and the provenance; and a margin checker
 that catches a page that overflows."""
 
-import dataclasses
 import hashlib
 import os
 import re
 import shutil
 import subprocess
-from dataclasses import dataclass
 
 import matplotlib
 import numpy as np
@@ -34,52 +32,10 @@ from conftest import ROOT, run_cli  # noqa: E402
 SPECS = ("lqr", "pole_placement")
 
 
-@dataclass(frozen=True)
-class _Distribution:  # the fields of mavctl.performance.MetricDistribution
-    scenario: str
-    fidelity: str
-    metric: str
-    unit: str
-    median: float
-    p5: float
-    p95: float
-    worst: float
-
-
-@dataclass(frozen=True)
-class _Sample:  # of mavctl.performance.PerformanceSample
-    index: int
-    parameters: tuple
-    passed: bool
-    failures: tuple
-
-
-@dataclass(frozen=True)
-class _Performance:  # a stand-in for mavctl.performance.PerformanceMonteCarlo, for the layout
-    spec: str
-    samples: int
-    seed: int
-    scenarios: tuple
-    fidelities: tuple
-    perturbation: object
-    distributions: tuple
-    pass_fraction: float
-    worst: _Sample
-
-
-def _fake_performance() -> _Performance:
-    dists = tuple(_Distribution(s, "linear", m, u, 1.0, 0.5, 1.5, 2.0) for s in ("gust_head_on", "gust_side", "step_x")
-                  for m, u in (("peak_attitude", "deg"), ("settling_time", "beats"), ("overshoot", "%")))
-    worst = _Sample(7, (("mass", 1.18), ("Ixx", 0.83)), False, ("overshoot 31% > 20%",))
-    return _Performance("lqr", 20, 3, ("gust_head_on", "gust_side", "step_x"), ("linear",), None, dists, 0.95, worst)
-
-
 @pytest.fixture(scope="module")
 def data():
-    d = gather("fruit_fly", specs=SPECS, fidelities=("linear",), monte_carlo_samples=10, performance_samples=0,
-               workers=1)
-    first = dataclasses.replace(d.controllers[0], performance=_fake_performance())
-    return dataclasses.replace(d, controllers=[first] + d.controllers[1:])
+    return gather("fruit_fly", specs=SPECS, fidelities=("linear",), monte_carlo_samples=10, performance_samples=2,
+                  workers=1)
 
 
 @pytest.fixture(scope="module")
@@ -173,6 +129,22 @@ def _overflowing_pdf(path):
         out.savefig(fig)
     plt.close(fig)
     return problems
+
+
+@needs_pdftoppm
+@pytest.mark.slow
+@needs_pdftoppm
+@pytest.mark.parametrize("species", ["hawkmoth", "bumblebee", "stalk_eyed_fly"])
+def test_every_bundled_vehicles_report_opens_and_stays_inside_its_margins(species, tmp_path):
+    """The other bundled vehicles' reports (one controller, linear, small campaigns): pypdf opens
+    them, their pages carry the section titles, and no ink or text leaves the margins."""
+    path = tmp_path / f"{species}.pdf"
+    write_report(species, specs=["lqr"], path=path, fidelities=("linear",), monte_carlo_samples=10,
+                 performance_samples=0, envelope=False, time_steps=False)
+    texts = [p.extract_text() for p in PdfReader(str(path)).pages]
+    assert [_title(t) for t in texts][:len(VEHICLE_TITLES)] == [
+        next(line for line in t.splitlines() if line.startswith(w)) for t, w in zip(texts, VEHICLE_TITLES)]
+    assert _ink_outside_margins(path, tmp_path) == []
 
 
 @needs_pdftoppm
