@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 import pickle
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
@@ -34,6 +33,7 @@ from . import __version__
 from .closed_loop import simulate
 from .controllers import Controller, ControllerSpec, design_for
 from .errors import ArgumentError
+from .jobs import MAX_WORKERS, Executor
 from .metrics import compute_metrics, verdict
 from .plant import InputLimits, Plant, build_plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
@@ -261,17 +261,9 @@ def _job(args: tuple[_Source, _Point, _Search]) -> EnvelopePoint:
 
 
 def _map_jobs(jobs: list, workers: int, scheduler: str | None) -> list[EnvelopePoint]:
-    """The points of ``jobs``, in order: on the Dask cluster at ``scheduler``, else a local pool."""
-    if scheduler is None:
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-            return list(pool.map(_job, jobs))
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise ArgumentError("envelope: a Dask scheduler was given but dask.distributed is not installed "
-                            "(pip install 'mavctl[dask]')") from None
-    with Client(scheduler) as client:
-        return client.gather(client.map(_job, jobs, pure=False))
+    """The points of ``jobs``, in order, on the job graph's executor (a local pool or a Dask cluster)."""
+    return Executor(workers=min(workers, MAX_WORKERS), scheduler=scheduler, progress=False).map(
+        _job, jobs, desc="envelope")
 
 
 def _points(families: Sequence[str], fidelities: Sequence[str], duration: float,

@@ -67,6 +67,24 @@ def _progress_bar(total: int, desc: str, progress: bool | None):
     return tqdm(total=total, desc=desc, unit="job", leave=False, dynamic_ncols=True)
 
 
+class _Done:
+    """Counts finished jobs on a bar (or none) and tells the caller's ``on_done``."""
+
+    def __init__(self, bar, on_done: Callable[[], None] | None):
+        self._bar, self._on_done = bar, on_done
+
+    def update(self, n: int) -> None:
+        if self._bar is not None:
+            self._bar.update(n)
+        if self._on_done is not None:
+            for _ in range(n):
+                self._on_done()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
 @dataclass(frozen=True)
 class Executor:
     """Where jobs run.
@@ -98,10 +116,12 @@ class Executor:
             check_scheduler(self.scheduler)
         return self
 
-    def map(self, fn: Callable[[T], R], jobs: Iterable[T], desc: str = "jobs") -> list[R]:
-        """``[fn(job) for job in jobs]``, computed where this executor says, in the jobs' order."""
+    def map(self, fn: Callable[[T], R], jobs: Iterable[T], desc: str = "jobs",
+            on_done: Callable[[], None] | None = None) -> list[R]:
+        """``[fn(job) for job in jobs]``, computed where this executor says, in the jobs' order;
+        ``on_done()`` is called as each job finishes (e.g. a caller's own progress display)."""
         jobs = list(jobs)
-        bar = _progress_bar(len(jobs), desc, self.progress)
+        bar = _Done(_progress_bar(len(jobs), desc, self.progress), on_done)
         try:
             if self.scheduler is not None:
                 return self._on_cluster(fn, jobs, bar)
@@ -109,13 +129,11 @@ class Executor:
                 out = []
                 for job in jobs:
                     out.append(fn(job))
-                    if bar:
-                        bar.update(1)
+                    bar.update(1)
                 return out
             return self._on_pool(fn, jobs, bar)
         finally:
-            if bar:
-                bar.close()
+            bar.close()
 
     def _on_pool(self, fn: Callable[[T], R], jobs: Sequence[T], bar) -> list[R]:
         results: dict[int, R] = {}
@@ -126,8 +144,7 @@ class Executor:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in done:
                         results[pending.pop(fut)] = fut.result()
-                        if bar:
-                            bar.update(1)
+                        bar.update(1)
             except BaseException:
                 for fut in pending:
                     fut.cancel()
@@ -142,6 +159,5 @@ class Executor:
             results: list[R] = []
             for fut in futures:             # in order: the bar may lag the cluster, never the result
                 results.append(fut.result())
-                if bar:
-                    bar.update(1)
+                bar.update(1)
         return results

@@ -16,7 +16,6 @@ import dataclasses
 import math
 import pickle
 import typing
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -29,7 +28,7 @@ from .metrics import Metrics, compute_metrics, verdict
 from .perturbation import in_file_units, perturbed_vehicle
 from .plant import Plant, build_plant
 from .scenarios import Scenario
-from .scheduler import distributed_module, scheduler_security
+from .jobs import MAX_WORKERS, Executor
 from .vehicle import Vehicle
 
 __all__ = ["Campaign", "PerformanceSample", "Retimed", "SampleRun", "map_samples", "metric_fields",
@@ -183,20 +182,7 @@ def _job(args: tuple[Campaign, int, tuple[tuple[str, float], ...]]) -> Performan
 
 
 def map_samples(jobs: list, workers: int, scheduler: str | None, advance: Callable[[], None]) -> list:
-    """The samples of ``jobs``, in order: here, in a local pool of ``workers``, or on a Dask cluster."""
-    if scheduler is not None:
-        client = distributed_module().Client(scheduler, security=scheduler_security(scheduler))
-        try:
-            futures = client.map(_job, jobs, pure=False)
-            return [_advanced(f.result(), advance) for f in futures]
-        finally:
-            client.close()
-    if workers <= 1 or len(jobs) <= 1:
-        return [_advanced(_job(j), advance) for j in jobs]
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        return [_advanced(s, advance) for s in pool.map(_job, jobs)]
-
-
-def _advanced(sample: PerformanceSample, advance: Callable[[], None]) -> PerformanceSample:
-    advance()
-    return sample
+    """The samples of ``jobs``, in order: here, in a local pool of ``workers``, or on a Dask cluster
+    (the job graph's executor, :class:`mavctl.jobs.Executor`)."""
+    executor = Executor(workers=max(1, min(workers, MAX_WORKERS)), scheduler=scheduler, progress=False)
+    return executor.map(_job, jobs, desc="performance Monte Carlo", on_done=advance)

@@ -55,8 +55,10 @@ def render(d: ReportData, path: Path) -> int:
     # pyplot after the backend is chosen: a top-level import would pick an interactive one
     import matplotlib.pyplot as plt
 
+    # every page is drawn before the first is written (the footer needs the page count): the
+    # figures are closed as they are saved, so matplotlib's many-open-figures warning is moot
     with matplotlib.rc_context({"pdf.fonttype": 42, "font.size": 9, "axes.titlesize": 10,
-                                "svg.hashsalt": "mavctl", "path.simplify": True}):
+                                "svg.hashsalt": "mavctl", "path.simplify": True, "figure.max_open_warning": 0}):
         figs = figures(plt, d)
         total = len(figs)
         with PdfPages(path, metadata={"Title": f"mavctl design report: {d.vehicle.name}", "Creator": "mavctl",

@@ -81,7 +81,7 @@ def test_every_page_is_in_its_own_section(pages):
 
 
 def test_no_layout_problem_on_any_page(data):
-    with matplotlib.rc_context({"font.size": 9, "axes.titlesize": 10}):
+    with matplotlib.rc_context({"font.size": 9, "axes.titlesize": 10, "figure.max_open_warning": 0}):
         figs = figures(plt, data)
         try:
             problems = {_i: layout_problems(f) for _i, f in enumerate(figs, 1)}
