@@ -51,7 +51,7 @@ from . import __version__
 from .closed_loop import SimulationOptions
 from .controllers import ControllerSpec, load_spec
 from .errors import ArgumentError
-from .metrics import Metrics
+from .metrics import METRIC_UNITS, Metrics
 from .performance_sample import (Campaign, PerformanceSample, SampleRun, map_samples, metric_fields,
                                  nominal_controller, sample_performance)
 from .perturbation import QUANTITIES, Perturbation, draw, load_perturbation
@@ -76,7 +76,7 @@ _SHOWN: dict[str, tuple[str, float]] = {
     "settling_beats": ("wingbeats", 1.0), "settling_time": ("ms", 1e3), "overshoot": ("%", 100.0),
     "peak_input": ("x limit", 1.0), "rms_input": ("x limit", 1.0), "peak_command": ("x limit", 1.0),
     "saturation_fraction": ("%", 100.0), "final_error": ("-", 1.0), "final_position_error": ("mm", 1e3),
-    "fallback_share": ("%", 100.0)}
+    "fallback_share": ("%", 100.0), "input_rate": ("x rate limit", 1.0)}
 #: metrics whose None means "never happened within the run" (counted as ∞), not "not applicable"
 _NONE_IS_INFINITE = ("settling_beats", "settling_time")
 
@@ -169,7 +169,7 @@ def _distributions(samples: Sequence[PerformanceSample], scenarios: Sequence[str
         for fidelity in fidelities:
             metrics = by_run.get((scenario, fidelity), [])
             for name in metric_fields():
-                unit, factor = _SHOWN.get(name, ("SI", 1.0))
+                unit, factor = _SHOWN.get(name, (METRIC_UNITS.get(name, "SI"), 1.0))
                 raw = [getattr(m, name) for m in metrics]
                 vals = np.array([(math.inf if name in _NONE_IS_INFINITE else math.nan) if x is None else x * factor
                                  for x in raw], dtype=float)
