@@ -125,9 +125,14 @@ def comparison_page(plt, d: ReportData):
     return fig
 
 
+#: the metrics the performance page shows, of every scenario and fidelity (the JSON has them all)
+_KEY_METRICS: tuple[str, ...] = ("peak_attitude", "settling_beats", "overshoot", "peak_input", "rms_input",
+                                 "peak_position_deviation")
+
+
 def _distribution_rows(perf) -> tuple[list[list[str]], int]:
     rows = [[x.scenario, x.fidelity, x.metric, x.unit, fmt_number(x.median, 3), fmt_number(x.p5, 3),
-             fmt_number(x.p95, 3), fmt_number(x.worst, 3)] for x in perf.distributions]
+             fmt_number(x.p95, 3), fmt_number(x.worst, 3)] for x in perf.distributions if x.metric in _KEY_METRICS]
     return rows[:_MAX_ROWS], max(0, len(rows) - _MAX_ROWS)
 
 
@@ -139,7 +144,8 @@ def performance_page(plt, d: ReportData, c: ControllerEvidence):
                f"{', '.join(perf.fidelities)} fidelit{'y' if len(perf.fidelities) == 1 else 'ies'}")
     worst = perf.worst
     params = ", ".join(f"{n} {fmt_number(v, 4)}" for n, v in worst.parameters) if worst else ""
-    text = f"Passing every criterion: {perf.pass_fraction:.1%} of the samples."
+    text = (f"Passing every criterion: {perf.pass_fraction:.1%} of the samples.  The table: the key metrics of "
+            "every scenario and fidelity (every metric: mavctl verify --performance-samples N --json).")
     if worst is not None:
         text += (f"  Worst sample #{worst.index} ({'passed' if worst.passed else 'failed'}): {params}."
                  + (" Fails: " + "; ".join(str(f) for f in worst.failures) if worst.failures else ""))
