@@ -11,6 +11,7 @@ Monte Carlo), the time its ``step`` takes, its frequency-domain evidence
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from importlib import resources
@@ -28,7 +29,7 @@ from .envelope import envelope as gust_envelope
 from .errors import ArgumentError, MavctlError
 from .floquet import FloquetAnalysis, floquet_analysis
 from .frequency import FrequencyEvidence, frequency_evidence
-from .performance import performance_monte_carlo
+from .performance import performance_campaigns
 from .plant import Plant, build_plant
 from .provenance import Provenance, provenance
 from .scenarios import (DEFAULT_SCENARIOS, GustScenario, PositionStepScenario, Scenario, TurbulenceScenario,
@@ -180,16 +181,23 @@ def _envelope(c: Controller, scenarios: Sequence[Scenario], workers: int | None,
                  "gust template: the shipped default gust (the report's scenarios have none)")
 
 
-def _performance(v: Vehicle, spec: str, samples: int, fidelities: Sequence[str], perturbation, seed: int,
-                 workers: int | None, scheduler: str | None) -> tuple[Any, str]:
-    if samples == 0:
-        return None, "Monte Carlo on performance: off (0 samples)."
-    fids = tuple(f for f in PERFORMANCE_FIDELITIES if f in fidelities) or ("linear",)
+def _performance(v: Vehicle, evidence: list[ControllerEvidence], o: "_Options") -> list[ControllerEvidence]:
+    """The Monte Carlo on performance of every designed controller, over the same perturbed vehicles
+    (:func:`mavctl.performance.performance_campaigns`: each vehicle trimmed once for all of them)."""
+    if o.performance_samples == 0:
+        return [dataclasses.replace(c, performance_note="Monte Carlo on performance: off (0 samples).")
+                for c in evidence]
+    designed = [c for c in evidence if c.controller is not None]
+    fids = tuple(f for f in PERFORMANCE_FIDELITIES if f in o.fidelities) or ("linear",)
     try:
-        return performance_monte_carlo(v, spec, samples, fidelities=fids, perturbation=perturbation, seed=seed,
-                                       workers=workers, scheduler=scheduler), ""
+        results = performance_campaigns(v, [c.controller.spec for c in designed], o.performance_samples,
+                                        fidelities=fids, perturbation=o.perturbation, seed=o.seed,
+                                        workers=o.workers, scheduler=o.scheduler) if designed else ()
     except MavctlError as exc:
-        return None, f"Monte Carlo on performance failed: {exc}"
+        note = f"Monte Carlo on performance failed: {exc}"
+        return [dataclasses.replace(c, performance_note=note) for c in evidence]
+    by_spec = {c.spec: r for c, r in zip(designed, results)}
+    return [dataclasses.replace(c, performance=by_spec.get(c.spec), performance_note="") for c in evidence]
 
 
 @dataclass(frozen=True)
@@ -219,12 +227,9 @@ def _controller_evidence(v: Vehicle, spec: str, plant: Plant, scenarios: Sequenc
     except (MavctlError, np.linalg.LinAlgError):
         freq = None
     env, note = _envelope(c, scenarios, o.workers, o.scheduler) if o.envelope else (None, "envelope: off")
-    perf, perf_note = _performance(v, spec, o.performance_samples, o.fidelities, o.perturbation, o.seed,
-                                   o.workers, o.scheduler)
     return ControllerEvidence(str(spec), c, ver, step_time_us=step_time(c, timing) if o.time_steps else None,
                               step_time_scenario=timing.name if o.time_steps else "",
-                              frequency=freq, envelope=env, envelope_note=note, performance=perf,
-                              performance_note=perf_note)
+                              frequency=freq, envelope=env, envelope_note=note)
 
 
 def _scenario_input(scenarios) -> tuple[list[Scenario], str, tuple[str, str, Any]]:
@@ -289,6 +294,7 @@ def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelitie
         evidence.append(_controller_evidence(v, s, plant, scenarios, o))
         if bar:
             bar.update(1)
+    evidence = _performance(v, evidence, o)
     if bar:
         bar.close()
     return ReportData(vehicle=v, analytical=an, blade_element=be, blade_element_neglect=be0, plant=plant,

@@ -61,7 +61,7 @@ from .scheduler import check_scheduler
 from .signals import FIDELITIES
 from .vehicle import Vehicle, load_vehicle
 
-__all__ = ["DEFAULT_FIDELITIES", "DEFAULT_SCENARIOS", "MetricDistribution", "PerformanceMonteCarlo",
+__all__ = ["DEFAULT_FIDELITIES", "DEFAULT_SCENARIOS", "MetricDistribution", "PerformanceMonteCarlo", "performance_campaigns",
            "PerformanceSample", "SampleRun", "format_performance", "metric_fields", "performance_monte_carlo",
            "sample_performance"]
 
@@ -233,6 +233,21 @@ def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, 
         sample (robustness); True — the spec is designed anew on each sample
     options : the runs' :class:`~mavctl.closed_loop.SimulationOptions` (input delay, sensor noise)
     """
+    (result,) = performance_campaigns(vehicle, [spec], samples, scenarios, fidelities, perturbation, seed, workers,
+                                      scheduler, progress, redesign=redesign, options=options)
+    return result
+
+
+def performance_campaigns(vehicle: Vehicle | str, specs: Sequence[ControllerSpec | str], samples: int = 50,
+                          scenarios: Sequence[Scenario | str] | None = None,
+                          fidelities: Sequence[str] = DEFAULT_FIDELITIES,
+                          perturbation: Perturbation | str | None = None, seed: int = 0, workers: int | None = None,
+                          scheduler: str | None = None, progress: bool | Callable[[int, int], None] | None = None,
+                          *, redesign: bool = False,
+                          options: SimulationOptions = SimulationOptions()) -> tuple[PerformanceMonteCarlo, ...]:
+    """:func:`performance_monte_carlo` of several controllers over the same perturbed vehicles (the
+    same seed draws the same vehicles for each), one job per vehicle: its trim and plant are built
+    once and flown by every controller.  Each result equals that controller's own campaign."""
     samples = check_samples(samples)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= 2**32 - 1:
         raise ArgumentError(f"performance Monte Carlo: seed must be a whole number in [0, 2**32 - 1], got {seed!r}")
@@ -241,19 +256,23 @@ def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, 
     if bad or not fidelities:
         raise ArgumentError(f"performance Monte Carlo: fidelity {bad[0] if bad else '(none)'!r} is not known "
                             f"(allowed: {', '.join(FIDELITIES)})")
-    nominal_vehicle, spec = load_vehicle(vehicle), load_spec(spec)
+    nominal_vehicle, specs = load_vehicle(vehicle), [load_spec(s) for s in specs]
+    if not specs:
+        raise ArgumentError("performance Monte Carlo: no controller spec given")
     table = load_perturbation(perturbation)
     table.check(nominal_vehicle)
     chosen = _scenarios(scenarios)
     workers = _workers(workers)
     if scheduler is not None:
         check_scheduler(scheduler)
-    campaign = Campaign(vehicle=nominal_vehicle, spec=spec, scenarios=chosen, fidelities=fidelities,
-                         redesign=bool(redesign), options=options)
+    campaigns = tuple(Campaign(vehicle=nominal_vehicle, spec=spec, scenarios=chosen, fidelities=fidelities,
+                               redesign=bool(redesign), options=options) for spec in specs)
     if not redesign:
-        nominal_controller(campaign)   # a spec that cannot be designed on the nominal vehicle: one error, before any sample
-    jobs = [(campaign, i, draw(table, nominal_vehicle, int(seed), i)) for i in range(samples)]
-    bar = tqdm(total=samples, desc=f"performance Monte Carlo {nominal_vehicle.name}/{spec.name}",
+        for campaign in campaigns:   # a spec that cannot be designed on the nominal vehicle: one error, before any sample
+            nominal_controller(campaign)
+    jobs = [(campaigns, i, draw(table, nominal_vehicle, int(seed), i)) for i in range(samples)]
+    names = ", ".join(s.name for s in specs)
+    bar = tqdm(total=samples, desc=f"performance Monte Carlo {nominal_vehicle.name}/{names}",
                unit="sample") if progress is True else None
     done = [0]
 
@@ -265,18 +284,24 @@ def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, 
             progress(done[0], samples)
 
     try:
-        results = map_samples(jobs, workers, scheduler, advance)
+        per_vehicle = map_samples(jobs, workers, scheduler, advance)
     finally:
         if bar is not None:
             bar.close()
+    return tuple(_campaign_result(spec, [r[k] for r in per_vehicle], samples, int(seed), chosen, fidelities, table,
+                                  nominal_vehicle, bool(redesign)) for k, spec in enumerate(specs))
+
+
+def _campaign_result(spec: ControllerSpec, results: list[PerformanceSample], samples: int, seed: int,
+                     chosen: Sequence[Scenario], fidelities: tuple[str, ...], table: Perturbation,
+                     vehicle: Vehicle, redesign: bool) -> PerformanceMonteCarlo:
     worst = max(results, key=lambda s: (s.failing_runs, s.peak_attitude_ratio, -s.index))
     names = tuple(s.name for s in chosen)
-    return PerformanceMonteCarlo(spec=spec.name, samples=samples, seed=int(seed), scenarios=names,
+    return PerformanceMonteCarlo(spec=spec.name, samples=samples, seed=seed, scenarios=names,
                                  fidelities=fidelities, perturbation=table.summary(),
                                  distributions=_distributions(results, names, fidelities),
                                  pass_fraction=sum(s.passed for s in results) / samples, worst=worst,
-                                 sample_results=tuple(results), vehicle=nominal_vehicle.name,
-                                 redesign=bool(redesign))
+                                 sample_results=tuple(results), vehicle=vehicle.name, redesign=redesign)
 
 
 # -- text ----------------------------------------------------------------------------------

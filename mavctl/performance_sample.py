@@ -153,16 +153,22 @@ def _run(law: Any, plant: Plant, scenario: Scenario, fidelity: str, options: Sim
     return SampleRun(scenario.name, fidelity, v.passed, tuple(v.failures), metrics)
 
 
-def sample_performance(campaign: Campaign, index: int, parameters: tuple[tuple[str, float], ...]) -> PerformanceSample:
-    """Build, (re)design and fly one sample (``parameters``: quantity, value SI)."""
+def sample_performance(campaign: Campaign, index: int, parameters: tuple[tuple[str, float], ...],
+                       plants: dict | None = None) -> PerformanceSample:
+    """Build, (re)design and fly one sample (``parameters``: quantity, value SI).  ``plants``: the
+    perturbed vehicle's plants already built for other controllers, by (method, inputs) (filled here)."""
     try:
         vehicle = perturbed_vehicle(campaign.vehicle, parameters)
     except Exception as exc:  # noqa: BLE001 - a sample that cannot be built fails, never the campaign
         return _failed(index, parameters, "vehicle", exc)
     nominal = None if campaign.redesign else nominal_controller(campaign)
+    method, inputs = ((campaign.spec.plant_method, None) if campaign.redesign else
+                      (nominal.plant.method, tuple(nominal.plant.inputs)))
+    plants = {} if plants is None else plants
     try:
-        plant = (build_plant(vehicle, method=campaign.spec.plant_method) if campaign.redesign else
-                 build_plant(vehicle, method=nominal.plant.method, inputs=nominal.plant.inputs))
+        if (method, inputs) not in plants:
+            plants[(method, inputs)] = build_plant(vehicle, method=method, inputs=inputs)
+        plant = plants[(method, inputs)]
     except Exception as exc:  # noqa: BLE001
         return _failed(index, parameters, "trim", exc)
     try:
@@ -177,8 +183,11 @@ def sample_performance(campaign: Campaign, index: int, parameters: tuple[tuple[s
                              trim_value=plant.trim.value, peak_attitude_ratio=float(ratio), runs=runs)
 
 
-def _job(args: tuple[Campaign, int, tuple[tuple[str, float], ...]]) -> PerformanceSample:
-    return sample_performance(*args)
+def _job(args: tuple[tuple[Campaign, ...], int, tuple[tuple[str, float], ...]]) -> tuple[PerformanceSample, ...]:
+    """One perturbed vehicle flown by every campaign's controller (its plants built once)."""
+    campaigns, index, parameters = args
+    plants: dict = {}
+    return tuple(sample_performance(c, index, parameters, plants) for c in campaigns)
 
 
 def map_samples(jobs: list, workers: int, scheduler: str | None, advance: Callable[[], None]) -> list:

@@ -182,3 +182,17 @@ def test_verify_refuses_a_bad_perturbation_table_before_any_compute(cli, tmp_pat
     assert out.stderr.count("\n") == 1 and "quantity.wingspan: unknown quantity (allowed: mass" in out.stderr
     out = cli("verify", "fruit_fly", "lqr", "--perturbation", str(bad))
     assert out.returncode == 2 and "go with --performance-samples N" in out.stderr
+
+
+def test_campaigns_of_several_controllers_equal_their_own_campaigns():
+    """performance_campaigns flies each perturbed vehicle with every controller (its plant built
+    once); each result equals that controller's own campaign, sample by sample."""
+    from mavctl.performance import performance_campaigns
+
+    scen = ["gust_side"]
+    together = performance_campaigns("fruit_fly", ["lqr", "pole_placement"], 2, scen, ("linear",), seed=3, workers=1)
+    for spec, joint in zip(("lqr", "pole_placement"), together):
+        alone = performance_monte_carlo("fruit_fly", spec, 2, scen, ("linear",), seed=3, workers=1)
+        assert joint.spec == spec and joint.distributions == alone.distributions
+        assert [s.parameters for s in joint.sample_results] == [s.parameters for s in alone.sample_results]
+        assert [s.failures for s in joint.sample_results] == [s.failures for s in alone.sample_results]
