@@ -248,7 +248,7 @@ def fidelity_difference(averaged: Run, resolved: Run, plant: Plant, resolved_bas
     of the averaged model [-].
 
     ``resolved_baseline``: the resolved model's undisturbed closed-loop hover over the same
-    beats.  At the averaged model's trim the wingbeat-resolved hover is not exactly at
+    beats or more (its first beats are used: a longer hover's start equals a shorter one's).  At the averaged model's trim the wingbeat-resolved hover is not exactly at
     rest (it drifts slowly, e.g. climbs, until integral action takes it out); subtracting
     the baseline compares the responses to the scenario alone.
     """
@@ -256,8 +256,8 @@ def fidelity_difference(averaged: Run, resolved: Run, plant: Plant, resolved_bas
     ref = 0.5 * (averaged.reference[:-1] + averaged.reference[1:])
     a = (averaged.x_mean - ref) / scales
     r = (resolved.x_mean - ref) / scales
-    if resolved_baseline is not None:
-        r = r - resolved_baseline.x_mean / scales
+    if resolved_baseline is not None:   # a hover at least as long: its first beats are this run's
+        r = r - resolved_baseline.x_mean[:len(r)] / scales
     ok = np.isfinite(a).all(axis=1) & np.isfinite(r).all(axis=1)
     if not ok.any():
         return math.inf

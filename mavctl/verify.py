@@ -133,24 +133,20 @@ def _run_all(controller: Controller, scenarios: Sequence[Scenario], fidelities: 
 def _compare_fidelities(controller: Controller, scenarios: Sequence[Scenario], runs: list[RunResult],
                         options: SimulationOptions) -> list[FidelityComparison]:
     """For each scenario run at both nonlinear fidelities, the difference of the responses
-    (against the resolved model's undisturbed closed-loop hover of the same length)."""
+    (against the resolved model's undisturbed closed-loop hover: one run as long as the longest
+    such scenario serves them all — its first beats are a shorter hover's, bit for bit)."""
     by_key = {(r.scenario, r.fidelity): r for r in runs}
-    baselines: dict[int, Run] = {}
-    out = []
-    for scenario in scenarios:
-        a, r = by_key.get((scenario.name, "averaged")), by_key.get((scenario.name, "resolved"))
-        if a is None or r is None:
-            continue
-        if scenario.beats not in baselines:
-            hover = Scenario(name="hover", beats=scenario.beats)   # the undisturbed hover
-            baselines[scenario.beats] = simulate(controller, hover, "resolved", options=options)
-        plant = controller.plant
-        out.append(FidelityComparison(
-            scenario=scenario.name,
-            difference=fidelity_difference(a.run, r.run, plant, resolved_baseline=baselines[scenario.beats]),
-            difference_raw=fidelity_difference(a.run, r.run, plant), averaged_passed=a.passed,
-            resolved_passed=r.passed))
-    return out
+    pairs = [(s, by_key[(s.name, "averaged")], by_key[(s.name, "resolved")]) for s in scenarios
+             if (s.name, "averaged") in by_key and (s.name, "resolved") in by_key]
+    if not pairs:
+        return []
+    hover = Scenario(name="hover", beats=max(s.beats for s, _, _ in pairs))   # the undisturbed hover
+    baseline = simulate(controller, hover, "resolved", options=options)
+    plant = controller.plant
+    return [FidelityComparison(scenario=s.name,
+                               difference=fidelity_difference(a.run, r.run, plant, resolved_baseline=baseline),
+                               difference_raw=fidelity_difference(a.run, r.run, plant), averaged_passed=a.passed,
+                               resolved_passed=r.passed) for s, a, r in pairs]
 
 
 def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,

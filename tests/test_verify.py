@@ -4,6 +4,7 @@ scenario file and bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -12,6 +13,7 @@ import pytest
 
 from mavctl import __version__
 from mavctl.closed_loop import open_loop
+from mavctl.scenarios import Scenario
 from mavctl.verify import verify
 
 from closed_loop_support import assert_saturation_respected, controllers, default_scenarios  # noqa: F401
@@ -171,3 +173,20 @@ def test_verify_cli_bad_input(tmp_path, case):
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert needle in lines[0]
     assert proc.stdout == ""
+
+
+def test_one_hover_baseline_serves_every_run_length(controllers, default_scenarios):
+    """The fidelity comparison subtracts one resolved hover as long as the longest scenario; each
+    difference equals the one against a hover of the scenario's own length (a prefix, bit for bit)."""
+    from mavctl.closed_loop import simulate
+    from mavctl.metrics import fidelity_difference
+
+    c = controllers("fruit_fly", "lqr")
+    short = dataclasses.replace(default_scenarios["gust_side"], beats=120)
+    chosen = [short, default_scenarios["step_x"]]           # 120 and 300 beats
+    result = verify(c, chosen, ["averaged", "resolved"], margins=False)
+    runs = {(r.scenario, r.fidelity): r.run for r in result.runs}
+    for s, comparison in zip(chosen, result.fidelity_comparison):
+        own = simulate(c, Scenario(name="hover", beats=s.beats), "resolved")
+        assert comparison.difference == fidelity_difference(runs[(s.name, "averaged")], runs[(s.name, "resolved")],
+                                                            c.plant, resolved_baseline=own)
