@@ -32,6 +32,11 @@ UNITS: dict[str, dict[str, float]] = {
     "time": {"s": 1.0, "ms": 1e-3},
     "frequency_rate": {"Hz/s": 1.0},
     "per_second": {"1/s": 1.0},
+    # sensor noise (mavctl.sensors): white-noise densities and bias random walks
+    "rate_noise_density": {"rad/s/sqrt(Hz)": 1.0, "deg/s/sqrt(Hz)": DEG},
+    "acceleration_noise_density": {"m/s^2/sqrt(Hz)": 1.0, "ug/sqrt(Hz)": 9.81e-6},
+    "rate_random_walk": {"rad/s/sqrt(s)": 1.0, "deg/s/sqrt(s)": DEG},
+    "acceleration_random_walk": {"m/s^2/sqrt(s)": 1.0},
 }
 
 
