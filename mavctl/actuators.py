@@ -1,0 +1,159 @@
+"""Actuator dynamics: each input follows its command through a first- or second-order response.
+
+An actuator file holds one ``[actuators]`` table with a sub-table per input (any of the plant's
+inputs; an input without one follows its command exactly):
+
+    [actuators.stroke_amplitude]
+    order = 1                                   # or 2
+    bandwidth = { value = 40, unit = "Hz" }     # or bandwidth_per_beat = 0.2 (cycles per wingbeat)
+    damping = 0.7                               # order 2 only
+    rate_limit = 50.0                           # optional, [input unit]/s
+    deadband = 0.001                            # optional, [input unit]
+
+:class:`WithActuators` wraps a :class:`~mavctl.controllers.base.ControlLaw`: per sample, the
+command passes the deadband (a change smaller than it is ignored), then the response
+(the ZOH-discrete filter at the law's sample time; the position at the end of the sample is
+applied over it, so an infinite bandwidth passes the command unchanged), then the rate limit.
+The closed loop's range and rate limits still apply after it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from . import _files
+from ._schema import Number, Quantity, Table, Validator, in_range, nonnegative, positive
+from .errors import ArgumentError, SpecFileError
+from .signals import INPUTS
+
+__all__ = ["Actuator", "ActuatorSet", "WithActuators", "load_actuators", "parse_actuators"]
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """order : 1 or 2; bandwidth [Hz] or bandwidth_per_beat [cycles per wingbeat] (exactly one set);
+    damping [-] (order 2); rate_limit [input unit/s] (None: none); deadband [input unit]"""
+
+    input: str
+    order: int
+    bandwidth: float | None
+    bandwidth_per_beat: float | None
+    damping: float
+    rate_limit: float | None
+    deadband: float
+
+    def bandwidth_hz(self, flap_frequency: float) -> float:
+        return self.bandwidth if self.bandwidth is not None else self.bandwidth_per_beat * flap_frequency
+
+
+@dataclass(frozen=True)
+class ActuatorSet:
+    """The validated ``[actuators]`` table: one :class:`Actuator` per input named."""
+
+    actuators: tuple[Actuator, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"actuators": [dict(vars(a)) for a in self.actuators],
+                "units": {"bandwidth": "Hz", "bandwidth_per_beat": "1/wingbeat", "rate_limit": "input unit/s"}}
+
+
+_ACTUATOR = {
+    "order": Number(required=False, default=1, integer=True, check=in_range(1, 2)),
+    "bandwidth": Quantity("frequency", required=False, check=positive),
+    "bandwidth_per_beat": Number(required=False, check=positive),
+    "damping": Number(required=False, default=0.7, check=in_range(0.0, 10.0, lo_open=True)),
+    "rate_limit": Number(required=False, check=positive),
+    "deadband": Number(required=False, default=0.0, check=nonnegative),
+}
+
+
+def parse_actuators(data: dict, path: str | Path = "<actuators>") -> ActuatorSet:
+    """Validate a parsed actuator file; one :class:`~mavctl.errors.SpecFileError` naming the key if it is bad."""
+    v = Validator(path, SpecFileError)
+    d = v.table(data, {"schema": Number(integer=True, check=in_range(1, 1)),
+                       "actuators": Table({k: Table(_ACTUATOR, required=False) for k in INPUTS})})
+    out = []
+    for name in INPUTS:
+        if name not in data["actuators"]:
+            continue
+        a = d["actuators"][name]
+        if (a["bandwidth"] is None) == (a["bandwidth_per_beat"] is None):
+            v.fail(f"actuators.{name}", "give exactly one of bandwidth (e.g. { value = 40, unit = \"Hz\" }) and "
+                   "bandwidth_per_beat (cycles per wingbeat)")
+        out.append(Actuator(input=name, **a))
+    if not out:
+        v.fail("actuators", f"names no input (allowed: {', '.join(INPUTS)})")
+    return ActuatorSet(tuple(out))
+
+
+def load_actuators(path: str | Path) -> ActuatorSet:
+    """The actuator set of a file."""
+    p = Path(path)
+    if not p.is_file():
+        raise SpecFileError(f"{p}: no such file")
+    return parse_actuators(_files.read_toml(p, SpecFileError), p)
+
+
+def _response(a: Actuator, flap_frequency: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Φ, Γ) of the actuator's ZOH-discrete response over ``dt`` [s]; state (position[, rate])."""
+    w = 2 * math.pi * a.bandwidth_hz(flap_frequency)
+    if a.order == 1:
+        decay = math.exp(-w * dt)
+        return np.array([[decay]]), np.array([1.0 - decay])
+    Ac = np.array([[0.0, 1.0], [-w * w, -2 * a.damping * w]])
+    Bc = np.array([[0.0], [w * w]])
+    big = scipy.linalg.expm(np.block([[Ac, Bc], [np.zeros((1, 3))]]) * dt)
+    return big[:2, :2], big[:2, 2]
+
+
+class WithActuators:
+    """``law`` whose commands pass through the actuators of ``actuators`` (see the module docstring)."""
+
+    def __init__(self, law: Any, actuators: ActuatorSet):
+        self.law, self.actuators = law, actuators
+        self.inputs, self.dt = tuple(law.inputs), law.dt
+        unknown = [a.input for a in actuators.actuators if a.input not in self.inputs]
+        if unknown:
+            raise ArgumentError(f"actuator for {unknown[0]!r}: not an input of the controller "
+                                f"(inputs: {', '.join(self.inputs)})")
+        self.name = getattr(law, "name", type(law).__name__)
+        plant = law.plant
+        dt = plant.dt if law.dt is None else law.dt
+        self._dt = dt
+        self._models = {self.inputs.index(a.input): (a, *_response(a, plant.flap_frequency, dt))
+                        for a in actuators.actuators}
+        self.reset()
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_") or name in ("law", "actuators"):
+            raise AttributeError(name)
+        return getattr(self.law, name)
+
+    def reset(self) -> None:
+        self.law.reset()
+        self._state = {j: np.zeros(len(phi)) for j, (_, phi, _) in self._models.items()}
+        self._passed = np.zeros(len(self.inputs))   # the command after the deadband
+        self._out = np.zeros(len(self.inputs))
+
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """The actuators' outputs [SI] for the wrapped law's command at ``x`` (and reference)."""
+        command = np.asarray(self.law.step(x, reference), dtype=float)
+        out = command.copy()
+        for j, (a, phi, gamma) in self._models.items():
+            if abs(command[j] - self._passed[j]) > a.deadband:
+                self._passed[j] = command[j]
+            s = phi @ self._state[j] + gamma * self._passed[j]
+            self._state[j] = s
+            y = s[0]
+            if a.rate_limit is not None:
+                step = a.rate_limit * self._dt
+                y = min(max(y, self._out[j] - step), self._out[j] + step)
+            out[j] = y
+        self._out = out
+        return out
