@@ -170,11 +170,13 @@ def cmd_verify(args: argparse.Namespace) -> int:
         check_timeseries_directory(args.timeseries)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
     performance = _performance_campaign(args, scenarios, options)  # checked here, run after the verification
+    hardware = _hardware_in_the_loop(args)   # the files checked before any compute
     controller = law = design_for(args.plant, args.spec)
     if export_dir is not None:
         from .sil import load
 
         law = load(export_dir, controller)
+    law = hardware(law)
     result = verify(law, scenarios, fidelities, options, margins=not args.no_margins,
                     monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
                     scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty())
@@ -202,6 +204,24 @@ def cmd_verify(args: argparse.Namespace) -> int:
         if campaign is not None:
             print("\n" + format_performance(campaign))
     return 0 if result.passed and agree else 1
+
+
+def _hardware_in_the_loop(args: argparse.Namespace):
+    """``--actuators FILE`` and ``--sensors FILE``, read and validated now: a function putting a law
+    behind its actuators (:class:`mavctl.actuators.WithActuators`) and on the Kalman estimate
+    (:func:`mavctl.output_feedback.output_feedback`, seeded by ``--seed``)."""
+    from .actuators import WithActuators, load_actuators
+    from .output_feedback import output_feedback
+    from .sensors import load_sensors
+
+    actuators = None if args.actuators is None else load_actuators(args.actuators)
+    sensors = None if args.sensors is None else load_sensors(None if args.sensors == "default" else args.sensors)
+
+    def wrap(law):
+        if actuators is not None:
+            law = WithActuators(law, actuators)
+        return law if sensors is None else output_feedback(law, sensors, args.seed)
+    return wrap
 
 
 def _performance_campaign(args: argparse.Namespace, scenarios, options):

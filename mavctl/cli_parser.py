@@ -154,6 +154,15 @@ def _add_verify(sub) -> None:
                    help="performance Monte Carlo: design the spec anew on each sample (default: the controller "
                         "designed on the nominal vehicle flies every sample)")
     # -- end Monte Carlo on performance --
+    # -- sensors, estimator and actuators (mavctl.sensors, mavctl.output_feedback, mavctl.actuators) --
+    p.add_argument("--sensors", default=None, metavar="FILE",
+                   help="output feedback: the controller runs on the steady-state Kalman estimate from the "
+                        "sensors of FILE (a [sensors] table; 'default' for mavctl/data/default_sensors.toml); "
+                        "the sensor noise is seeded by --seed")
+    p.add_argument("--actuators", default=None, metavar="FILE",
+                   help="actuator dynamics of FILE (an [actuators] table: per input a first- or second-order "
+                        "response, rate limit, deadband) between the controller and the vehicle")
+    # -- end sensors, estimator and actuators --
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_verify)
 
