@@ -2,13 +2,14 @@
 
 :class:`OutputFeedback` wraps any :class:`~mavctl.controllers.base.ControlLaw`: at each of its
 samples it measures the true state through the sensor model (:class:`~mavctl.sensors.SensorSampler`,
-seeded), runs the steady-state Kalman filter (:class:`~mavctl.estimator.Estimator`) and passes
+seeded), runs the Kalman filter (:class:`~mavctl.estimator.Estimator`: from a wide initial covariance,
+:func:`initial_covariance`, converging to the steady-state design) and passes
 the estimate to the wrapped law.  It is itself a ControlLaw, so it runs at every fidelity of
 :func:`mavctl.closed_loop.simulate` without any change to the closed loop.  An LQR wrapped this
 way is the LQG controller (``mavctl verify … --sensors FILE``).
 
-The filter's predict step uses the wrapped law's command (the closed loop's saturation is not
-seen); the design attributes (plant, K, spec, …) are the wrapped law's, so the loop margins of
+The filter's predict step uses the input the vehicle gets: the command within the plant's range and
+rate limits (the onboard software knows its actuators' limits); the design attributes (plant, K, spec, …) are the wrapped law's, so the loop margins of
 ``verify`` are those of the state-feedback law.
 """
 
@@ -19,9 +20,11 @@ from typing import Any
 import numpy as np
 
 from .estimator import Estimator, KalmanDesign, design_kalman
+from .scales import noise_scales
 from .sensors import SensorSampler, SensorSet
+from .signals import STATES
 
-__all__ = ["OutputFeedback", "output_feedback"]
+__all__ = ["OutputFeedback", "initial_covariance", "output_feedback"]
 
 
 class OutputFeedback:
@@ -39,7 +42,7 @@ class OutputFeedback:
         self.inputs, self.dt = tuple(law.inputs), law.dt
         self.name = f"{getattr(law, 'name', type(law).__name__)}+{sensors.name}"
         self._sampler = SensorSampler(self.kalman.measurement, seed)
-        self._estimator = Estimator(self.kalman)
+        self._estimator = Estimator(self.kalman, initial_covariance(self.kalman, plant))
         self.measurements: list[tuple[np.ndarray, np.ndarray]] = []
         self._u = np.zeros(len(self.inputs))
 
@@ -61,9 +64,27 @@ class OutputFeedback:
         self.measurements.append((y, available))
         estimate = self._estimator.update(y, available)
         u = np.asarray(self.law.step(estimate, reference), dtype=float)
-        self._estimator.predict(u)
-        self._u = u
+        self._u = self._applied(u)
+        self._estimator.predict(self._u)
         return u
+
+    def _applied(self, u: np.ndarray) -> np.ndarray:
+        """The input the vehicle gets for the command ``u``: the plant's range and rate limits, as the
+        closed loop applies them (:func:`mavctl.closed_loop.simulate`, without its input-delay option)."""
+        lim = self.plant.limits
+        rate = lim.per_beat(self.plant.dt) * (1 if self.dt is None else round(self.dt / self.plant.dt))
+        u = np.clip(u, lim.lower, lim.upper)
+        return np.clip(u, self._u - rate, self._u + rate)
+
+
+def initial_covariance(kalman: KalmanDesign, plant: Any) -> np.ndarray:
+    """The covariance of the estimator's initial estimate (the trim): the steady-state P plus one noise
+    scale (:func:`mavctl.scales.noise_scales`: 0.1 U, 0.05 n, 10°, 1 R) on each plant state [SI²] — a run
+    may start that far from hover, and the filter does not know it."""
+    P0 = np.array(kalman.P, dtype=float)
+    n = len(STATES)
+    P0[:n, :n] += np.diag(noise_scales(plant.vehicle, plant.flap_frequency) ** 2)
+    return P0
 
 
 def output_feedback(law: Any, sensors: SensorSet, seed: int = 0) -> OutputFeedback:

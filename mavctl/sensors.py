@@ -86,13 +86,16 @@ class MotionCapture:
 @dataclass(frozen=True)
 class SensorSet:
     """A validated ``[sensors]`` table.  process_noise : the estimator's process-noise std per sample, as a
-    fraction of each state's noise scale (:func:`mavctl.scales.noise_scales`) [-]."""
+    fraction of each state's noise scale (:func:`mavctl.scales.noise_scales`) [-]; wind_noise : the std of
+    the estimator's random-walk wind per sample, as a fraction of U (the mean flapping speed) [-] (0: no wind
+    states)."""
 
     name: str
     gyro: Gyro | None
     accelerometer: Accelerometer | None
     motion_capture: MotionCapture | None
     process_noise: float
+    wind_noise: float = 0.0
     source: str = ""
 
     def to_dict(self) -> dict[str, Any]:
@@ -100,6 +103,7 @@ class SensorSet:
             return None if x is None else dict(vars(x))
         return {"name": self.name, "gyro": d(self.gyro), "accelerometer": d(self.accelerometer),
                 "motion_capture": d(self.motion_capture), "process_noise": self.process_noise,
+                "wind_noise": self.wind_noise,
                 "source": self.source, "units": {"gyro": "rad/s, rad/s/sqrt(Hz), Hz", "accelerometer":
                                                  "m/s^2, m/s^2/sqrt(Hz), Hz", "motion_capture": "m, rad, Hz, s"}}
 
@@ -134,6 +138,7 @@ def _schema() -> dict[str, Any]:
             "description": String(required=False, default=""),
             "source": String(required=False, default=""),
             "process_noise": Number(required=False, default=0.01, check=positive),
+            "wind_noise": Number(required=False, default=0.0, check=nonnegative),
             "gyro": Table(_IMU["gyro"], required=False),
             "accelerometer": Table(_IMU["accelerometer"], required=False),
             "motion_capture": Table(_MOCAP, required=False),
@@ -159,7 +164,7 @@ def parse_sensors(data: dict, path: str | Path = "<sensors>") -> SensorSet:
         v.fail("sensors", "needs a gyro or a motion_capture table (an accelerometer alone cannot see attitude "
                "or position)")
     return SensorSet(name=d["name"], gyro=gyro, accelerometer=acc, motion_capture=mocap,
-                     process_noise=d["process_noise"], source=d["source"])
+                     process_noise=d["process_noise"], wind_noise=d["wind_noise"], source=d["source"])
 
 
 def load_sensors(path: str | Path | None = None) -> SensorSet:

@@ -70,7 +70,7 @@ def test_error_covariance_matches_the_prediction(plant):
     for step in range(21000):
         x_hat = est.update(k.C @ z + rstd * rng.standard_normal(p))
         if step >= 1000:
-            errors.append(z - est._posterior)
+            errors.append(z - est.state)
         u = -K @ x_hat
         est.predict(u)
         z = k.A @ z + k.B @ u + qstd * rng.standard_normal(N)
