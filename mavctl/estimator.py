@@ -14,8 +14,9 @@ frozen :class:`KalmanDesign`:
 
 :class:`Estimator` runs it: :meth:`~Estimator.update` corrects the prior with a sample's
 measurements (the rows not new this sample — slower sensors, dropouts, the first samples of a
-latency — are skipped: the steady-state gain's other columns are used, a documented
-simplification) and returns the 12-state estimate; :meth:`~Estimator.predict` advances with the
+latency — are skipped: with the steady-state gain its other columns are used, a documented
+simplification; with an initial covariance the time-varying recursion uses exactly the rows
+measured) and returns the 12-state estimate; :meth:`~Estimator.predict` advances with the
 input applied.
 """
 

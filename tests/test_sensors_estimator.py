@@ -192,3 +192,23 @@ def test_bad_actuator_tables_get_one_line_errors(table, key):
     with pytest.raises(SpecFileError) as err:
         parse_actuators({"schema": 1, "actuators": table}, "a.toml")
     assert str(err.value).startswith(f"a.toml: {key}") and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("vehicle", ["fruit_fly", "hawkmoth", "stalk_eyed_fly"])
+def test_lqg_on_the_default_sensors_passes_the_default_scenarios(vehicle):
+    """LQR on the Kalman estimate (LQG) with the default sensor set, linear and averaged fidelities.
+    (The bumblebee fails one run, initial_forward_speed at the linear fidelity, by one beat: README.)"""
+    from mavctl.verify import verify
+
+    result = verify(output_feedback(design_for(vehicle, "lqr"), DEFAULT), fidelities=("linear", "averaged"),
+                    margins=False)
+    assert result.passed, [(r.scenario, r.fidelity, [f.criterion for f in r.failures])
+                           for r in result.runs if not r.passed]
+
+
+def test_the_estimator_sees_the_applied_not_the_commanded_input(lqr):
+    """A command beyond the range is clipped before the filter's prediction, as the closed loop clips it."""
+    law = output_feedback(lqr, DEFAULT)
+    law.reset()
+    big = 10 * np.asarray(lqr.plant.limits.upper)
+    assert np.all(law._applied(big) <= lqr.plant.limits.upper)
