@@ -212,3 +212,18 @@ def test_the_estimator_sees_the_applied_not_the_commanded_input(lqr):
     law.reset()
     big = 10 * np.asarray(lqr.plant.limits.upper)
     assert np.all(law._applied(big) <= lqr.plant.limits.upper)
+
+
+def test_cli_verify_with_sensors_and_actuators(tmp_path, capsys):
+    from mavctl.cli import main
+
+    actuators = tmp_path / "actuators.toml"
+    actuators.write_text('schema = 1\n[actuators.stroke_offset]\norder = 2\nbandwidth = { value = 2000, unit = "Hz" }\n')
+    assert main(["verify", "hawkmoth", "lqr", "--sensors", "default", "--actuators", str(actuators),
+                 "--fidelity", "linear", "--scenario", "step_x", "--no-margins"]) == 0
+    assert "PASS" in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text('schema = 1\n[actuators.stroke_offset]\norder = 2\n')
+    assert main(["verify", "hawkmoth", "lqr", "--actuators", str(bad), "--fidelity", "linear"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "actuators.stroke_offset" in err and "\n" not in err
