@@ -170,7 +170,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
         check_timeseries_directory(args.timeseries)
     options = SimulationOptions(input_delay=args.input_delay, sensor_noise=args.sensor_noise, seed=args.seed)
     performance = _performance_campaign(args, scenarios, options)  # checked here, run after the verification
-    hardware = _hardware_in_the_loop(args)   # the files checked before any compute
+    hardware, hardware_settings = _hardware_in_the_loop(args)   # the files checked before any compute
     controller = law = design_for(args.plant, args.spec)
     if export_dir is not None:
         from .sil import load
@@ -192,6 +192,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if args.json:
         data = result.to_dict()
         data["implementation"] = "python" if export_dir is None else "c"
+        data.update(hardware_settings)
         if differences is not None:
             data["implementation_comparison"] = [d.to_dict() for d in differences]
         if campaign is not None:
@@ -207,9 +208,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _hardware_in_the_loop(args: argparse.Namespace):
-    """``--actuators FILE`` and ``--sensors FILE``, read and validated now: a function putting a law
+    """``--actuators FILE`` and ``--sensors FILE``, read and validated now: (a function putting a law
     behind its actuators (:class:`mavctl.actuators.WithActuators`) and on the Kalman estimate
-    (:func:`mavctl.output_feedback.output_feedback`, seeded by ``--seed``)."""
+    (:func:`mavctl.output_feedback.output_feedback`, seeded by ``--seed``), the settings for the JSON)."""
     from .actuators import WithActuators, load_actuators
     from .output_feedback import output_feedback
     from .sensors import load_sensors
@@ -221,7 +222,9 @@ def _hardware_in_the_loop(args: argparse.Namespace):
         if actuators is not None:
             law = WithActuators(law, actuators)
         return law if sensors is None else output_feedback(law, sensors, args.seed)
-    return wrap
+    settings = {"sensors": None if sensors is None else sensors.to_dict(),
+                "actuators": None if actuators is None else actuators.to_dict()}
+    return wrap, settings
 
 
 def _performance_campaign(args: argparse.Namespace, scenarios, options):

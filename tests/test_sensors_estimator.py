@@ -227,3 +227,36 @@ def test_cli_verify_with_sensors_and_actuators(tmp_path, capsys):
     assert main(["verify", "hawkmoth", "lqr", "--actuators", str(bad), "--fidelity", "linear"]) == 2
     err = capsys.readouterr().err.strip()
     assert "actuators.stroke_offset" in err and "\n" not in err
+
+
+def test_accelerometer_measures_specific_force_not_gravity(plant):
+    acc = parse_sensors({"schema": 1, "sensors": {
+        "name": "imu", "gyro": GOOD["sensors"]["gyro"],
+        "accelerometer": {"noise_density": {"value": 100, "unit": "ug/sqrt(Hz)"}, "rate": {"value": 1000, "unit": "Hz"}}}})
+    mm = measurement_model(acc, plant)
+    rows = mm.groups["accel"]
+    tilted = np.zeros(12)
+    tilted[STATE_INDEX["theta_b"]] = 0.1          # at rest, tilted: the velocity changes (gravity), no specific force
+    assert np.all(mm.C[rows] @ tilted == 0)
+    assert np.abs(np.asarray(plant.A)[:3] @ tilted).max() > 0.5
+    moving = np.zeros(12)
+    moving[STATE_INDEX["u"]] = 0.1                # a forward speed: the drag is a specific force
+    np.testing.assert_allclose(mm.C[rows] @ moving, np.asarray(plant.A)[:3] @ moving)
+    np.testing.assert_allclose(mm.D[rows], np.asarray(plant.B)[:3])
+    assert mm.noise_std[rows][0] == pytest.approx(100 * 9.81e-6 * np.sqrt(500))
+
+
+def test_a_slow_sensor_delivers_every_few_samples_and_dropouts_are_seeded():
+    fly = build_plant("fruit_fly")                                   # 218 Hz
+    slow = dataclasses.replace(DEFAULT, gyro=dataclasses.replace(DEFAULT.gyro, rate=50.0),
+                               motion_capture=dataclasses.replace(DEFAULT.motion_capture, dropout=0.3))
+    mm = measurement_model(slow, fly)
+    assert mm.every["gyro"] == 4                                     # round(218 / 50)
+    sampler = SensorSampler(mm, seed=3)
+    avail = np.array([sampler.measure(np.zeros(12), np.zeros(4))[1] for _ in range(400)])
+    assert np.array_equal(avail[:, mm.groups["gyro"].start], np.arange(400) % 4 == 0)
+    lost = 1 - avail[1:, mm.groups["mocap"].start].mean()            # after the one-beat latency
+    assert lost == pytest.approx(0.3, abs=0.07)
+    sampler.reset()
+    again = np.array([sampler.measure(np.zeros(12), np.zeros(4))[1] for _ in range(400)])
+    assert np.array_equal(avail, again)
