@@ -3,9 +3,9 @@
 :func:`design_kalman` builds the estimator's model — the ZOH-discrete plant at the
 controller's sample time, augmented with the random-walk biases of the sensors that have one
 and with one delay line per sensor latency (d samples: d copies of that sensor's outputs) —
-, with a random-walk wind (world x, y, z; it enters as the linear fidelity's does) so that a
-steady wind does not bias the estimate, and solves the filter Riccati equation with python-control's ``dlqe``.  The result is a
-frozen :class:`KalmanDesign`:
+and with a random-walk wind (world x, y, z; it enters as the linear fidelity's does) so that a
+steady wind does not bias the estimate, and solves the filter Riccati equation with
+python-control's ``dlqe``.  The result is a frozen :class:`KalmanDesign`:
 
 - ``L`` the predictor gain of ``dlqe`` (ẑ⁺ = A ẑ + B u + L (y − C ẑ − D u_prev)) and ``P`` the
   a-priori error covariance, the solution of P = A P Aᵀ − A P Cᵀ (C P Cᵀ + R)⁻¹ C P Aᵀ + Q;

@@ -9,8 +9,8 @@ the estimate to the wrapped law.  It is itself a ControlLaw, so it runs at every
 way is the LQG controller (``mavctl verify … --sensors FILE``).
 
 The filter's predict step uses the input the vehicle gets: the command within the plant's range and
-rate limits (the onboard software knows its actuators' limits); the design attributes (plant, K, spec, …) are the wrapped law's, so the loop margins of
-``verify`` are those of the state-feedback law.
+rate limits (the onboard software knows its actuators' limits); the design attributes (plant, K,
+spec, …) are the wrapped law's, so the loop margins of ``verify`` are those of the state-feedback law.
 """
 
 from __future__ import annotations
