@@ -99,6 +99,16 @@ def _add_design(sub) -> None:
     p.set_defaults(func=commands.cmd_design)
 
 
+def _executor_arguments(p, default: int | None, what: str, default_text: str) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS``: where ``what`` runs (mavctl.jobs.Executor)."""
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=default,
+                   help=f"worker processes of {what}, 1 … {MAX_WORKERS} = min(64, 4 × cores) (default: {default_text})")
+    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
+                   help=f"run {what} on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, connected to and "
+                        "checked before any compute (needs mavctl[dask]; the scheduler must be trusted: jobs and "
+                        "results travel by pickle)")
+
+
 def _add_verify(sub) -> None:
     p = sub.add_parser("verify", help="closed-loop step and gust tests, margins, Monte Carlo",
                        description="Design the controller and verify it in closed loop: every scenario at every "
@@ -125,13 +135,7 @@ def _add_verify(sub) -> None:
                    help=f"Monte Carlo samples over parameter uncertainty, 0 … {MAX_SAMPLES} (default 0: none)")
     p.add_argument("--spread", type=real(0.0, 1.0, hi_open=True), default=0.2,
                    help="Monte Carlo relative spread in [0, 1) (default 0.2 = ±20%%)")
-    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=None,
-                   help=f"Monte Carlo worker processes, 1 … {MAX_WORKERS} = min(64, 4 × cores) "
-                        "(default: all cores; 1: in this process)")
-    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
-                   help="run the Monte Carlo on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, "
-                        "connected to and checked before any compute (needs mavctl[dask]; the scheduler must "
-                        "be trusted: results travel by pickle)")
+    _executor_arguments(p, None, "the Monte Carlo campaigns", "all cores")
     p.add_argument("--controller-impl", nargs="+", default=["python"], metavar=("IMPL", "DIR"),
                    help="which implementation runs in the closed loop: python (default), or c DIR: the C "
                         "exported by mavctl export into DIR, compiled with gcc and loaded with ctypes (refused "
@@ -197,12 +201,8 @@ def _add_report(sub) -> None:
     p.add_argument("--performance-samples", type=integer(0, MAX_SAMPLES), default=20, metavar="N",
                    help=f"samples of the Monte Carlo on performance per controller, 0 … {MAX_SAMPLES} "
                         "(default 20; 0: off)")
-    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=None,
-                   help=f"worker processes of the Monte Carlo campaigns and the envelope, 1 … {MAX_WORKERS} "
-                        "(default: all cores for the Monte Carlo, 1 for the envelope)")
-    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
-                   help="run the campaigns and the envelope on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT, "
-                        "connected to and checked before any compute (must be trusted)")
+    _executor_arguments(p, None, "the Monte Carlo campaigns and the envelope",
+                        "all cores for the Monte Carlo, 1 for the envelope")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=commands.cmd_report)
 
@@ -225,10 +225,7 @@ def _add_envelope(sub) -> None:
                         "(default: the scenarios shipped with mavctl)")
     p.add_argument("--tolerance", type=real(1e-4, 1.0), default=0.02,
                    help="relative width of the final bisection bracket (default 0.02)")
-    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=1,
-                   help=f"worker processes, 1 … {MAX_WORKERS} (default 1)")
-    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
-                   help="search on a Dask cluster at this scheduler address (tcp:// or tls://; must be trusted)")
+    _executor_arguments(p, 1, "the envelope's searches", "1: in this process")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_envelope)
 
@@ -267,10 +264,7 @@ def _add_sweep(sub) -> None:
     p.add_argument("--method", choices=METHODS, default="analytical",
                    help="analytical = the batched closed forms (default); blade-element = one strip-model plant "
                         "per design")
-    p.add_argument("--workers", type=integer(1, MAX_WORKERS, " (min(64, 4 × cores))"), default=1,
-                   help=f"worker processes, 1 … {MAX_WORKERS} (default 1: in this process)")
-    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS",
-                   help="run the jobs on a Dask cluster at tcp://HOST:PORT or tls://HOST:PORT (must be trusted)")
+    _executor_arguments(p, 1, "the sweep's jobs", "1: in this process")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_sweep)
 
