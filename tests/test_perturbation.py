@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
+from mavctl._schema import shown_text
 from mavctl.errors import SpecFileError, VehicleFileError
 from mavctl.perturbation import QUANTITIES, draw, load_perturbation, parse_perturbation, perturbed_vehicle
 from mavctl.trim import trim
@@ -138,7 +139,8 @@ def test_a_malformed_table_is_one_error_naming_the_key(tmp_path, text, message):
     path = _write(tmp_path, text)
     with pytest.raises(SpecFileError, match=message) as info:
         load_perturbation(path)
-    assert str(path) in str(info.value) and "\n" not in str(info.value)
+    message = str(info.value)   # the file named (a TOML parse error cuts a long path) on one line
+    assert message.startswith((str(path), shown_text(str(path)))) and "\n" not in message
 
 
 BAD_FOR_THE_VEHICLE = [
