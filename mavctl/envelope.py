@@ -25,21 +25,20 @@ vehicle and spec (small picklable job specs) — the results equal the serial on
 from __future__ import annotations
 
 import math
-import pickle
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
 from . import __version__
 from .closed_loop import simulate
-from .controllers import Controller, ControllerSpec, design_for
+from .controllers import Controller
 from .errors import ArgumentError
 from .jobs import MAX_WORKERS, Executor
 from .metrics import compute_metrics, verdict
-from .plant import InputLimits, Plant, build_plant
+from .plant import Plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
 from .scenarios import load_scenarios
 from .signals import FIDELITIES
-from .vehicle import Vehicle
+from .sources import LoopSource
 
 __all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "envelope", "envelope_scenario",
            "format_envelope", "survives"]
@@ -226,37 +225,9 @@ def _search_point(controller: Any, plant: Plant, point: _Point, search: _Search)
 
 # -- workers -----------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class _Source:
-    """What a worker rebuilds the controller and simulated plant from (small, picklable)."""
-
-    vehicle: Vehicle
-    spec: ControllerSpec
-    plant_vehicle: Vehicle
-    method: str
-    inputs: tuple[str, ...]
-    limits: InputLimits
-
-
-_BUILT: dict[bytes, tuple[Controller, Plant]] = {}
-
-
-def _rebuild(source: _Source) -> tuple[Controller, Plant]:
-    """The controller and simulated plant of ``source``, built once per worker process."""
-    key = pickle.dumps(source)
-    if key not in _BUILT:
-        controller = design_for(source.vehicle, source.spec)
-        plant = controller.plant
-        if (source.plant_vehicle != source.vehicle or plant.method != source.method
-                or tuple(plant.inputs) != source.inputs):
-            plant = build_plant(source.plant_vehicle, method=source.method, inputs=source.inputs)
-        _BUILT[key] = (controller, replace(plant, limits=source.limits))
-    return _BUILT[key]
-
-
-def _job(args: tuple[_Source, _Point, _Search]) -> EnvelopePoint:
+def _job(args: tuple[LoopSource, _Point, _Search]) -> EnvelopePoint:
     source, point, search = args
-    controller, plant = _rebuild(source)
+    controller, plant = source.build()
     return _search_point(controller, plant, point, search)
 
 
@@ -323,11 +294,10 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     if scheduler is None and (workers == 1 or len(points) == 1):
         results = [_search_point(controller, plant, p, search) for p in points]
     else:
-        if controller.spec is None:
+        source = LoopSource.of(controller, plant)
+        if source is None:
             raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
                                 "from (workers = 1 runs it here)")
-        source = _Source(vehicle=controller.plant.vehicle, spec=controller.spec, plant_vehicle=plant.vehicle,
-                         method=plant.method, inputs=tuple(plant.inputs), limits=plant.limits)
         results = _map_jobs([(source, p, search) for p in points], workers, scheduler)
     return Envelope(controller=controller.name, vehicle=plant.vehicle.name, U=plant.vehicle.mean_flapping_speed,
                     tolerance=float(tolerance), points=tuple(results))
