@@ -6,15 +6,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 from typing import Callable
 
 from ._schema import shown
 from .errors import ArgumentError
+from .jobs import MAX_WORKERS  # noqa: F401 - the parser's bound on --workers
 from .scheduler import MAX_SAMPLES, check_scheduler as _connect, parse_scheduler_address
 
-#: the most worker processes a Monte Carlo may start: min(64, 4 × the machine's cores)
-MAX_WORKERS = min(64, 4 * (os.cpu_count() or 1))
 #: seconds to wait for a Dask scheduler before giving up
 SCHEDULER_TIMEOUT = 10.0
 

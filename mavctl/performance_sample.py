@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import pickle
 import typing
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -28,7 +27,7 @@ from .metrics import Metrics, compute_metrics, verdict
 from .perturbation import in_file_units, perturbed_vehicle
 from .plant import Plant, build_plant
 from .scenarios import Scenario
-from .jobs import MAX_WORKERS, Executor
+from .jobs import MAX_WORKERS, Executor, worker_cache
 from .vehicle import Vehicle
 
 __all__ = ["Campaign", "PerformanceSample", "Retimed", "SampleRun", "map_samples", "metric_fields",
@@ -126,15 +125,10 @@ class Retimed:
         return self._law.fallback_counts
 
 
-_NOMINAL: dict[bytes, Controller] = {}
-
-
 def nominal_controller(campaign: Campaign) -> Controller:
     """The spec designed on the nominal vehicle, once per process."""
-    key = pickle.dumps((campaign.vehicle, campaign.spec))
-    if key not in _NOMINAL:
-        _NOMINAL[key] = design_for(campaign.vehicle, campaign.spec)
-    return _NOMINAL[key]
+    return worker_cache(("nominal", campaign.vehicle, campaign.spec),
+                        lambda: design_for(campaign.vehicle, campaign.spec))
 
 
 def _failed(index: int, parameters, stage: str, exc: Exception, trim_value: float | None = None) -> PerformanceSample:
