@@ -10,7 +10,6 @@ import math
 import re
 from dataclasses import dataclass
 from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -267,14 +266,16 @@ def real(value: float) -> str:
 
 
 def law_defines(controller: Any, precision: str) -> str:
-    """The defines and ``STATE_BOUND`` of ``export_error.h`` for ``controller``."""
+    """The defines and ``STATE_BOUND`` of ``export_error.h`` for ``controller``, its constants written in
+    ``precision`` (:func:`c_literal`)."""
     f = "f" if precision == "single" else ""
     defines = {"LAW_IX": STATES.index("x"), "LAW_IY": STATES.index("y"), "LAW_IPSI": STATES.index("psi_b"),
-               "LAW_INTEGRAL": int(controller.integral), "LAW_PI": real(math.pi), "LAW_TWO_PI": real(2 * math.pi),
+               "LAW_INTEGRAL": int(controller.integral), "LAW_PI": c_literal(math.pi, precision),
+               "LAW_TWO_PI": c_literal(2 * math.pi, precision),
                "LAW_FMOD": f"fmod{f}", "LAW_SIN": f"sin{f}", "LAW_COS": f"cos{f}", "LAW_FABS": f"fabs{f}"}
     scales = state_scales(controller.plant.vehicle, controller.plant.flap_frequency)
-    return "".join(f"#define {k} {v}\n" for k, v in defines.items()) + static_array("STATE_BOUND", "mavctl_real",
-                                                                                STATE_LIMIT * scales)
+    bound = f"static const mavctl_real STATE_BOUND[MAVCTL_NX] = {c_array(STATE_LIMIT * scales, precision)};\n"
+    return "".join(f"#define {k} {v}\n" for k, v in defines.items()) + bound
 
 
 def template(name: str) -> str:

@@ -62,7 +62,7 @@ def test_package_files_and_header_api(package):
     result, data = package
     d = result.directory
     assert set(result.files) == {"controller.json", "mavctl_controller.h", "mavctl_controller.c", "mavctl_hash.c",
-                                 "mavctl_spec_hash.h", "Makefile", "main.c"}
+                                 "mavctl_spec_hash.h", "export_error.h", "Makefile", "main.c"}
     header = (d / "mavctl_controller.h").read_text()
     assert "#define MAVCTL_NX 12" in header and "#define MAVCTL_NU 4" in header
     assert "typedef double mavctl_real;" in header
@@ -110,7 +110,7 @@ def test_single_precision_has_no_double_arithmetic(lqr, tmp_path):
     code = re.sub(r"/\*.*?\*/", "", source, flags=re.S)
     constants = re.findall(r"[-+]?\d+\.\d*(?:e[-+]?\d+)?f?|\d+e[-+]?\d+f?", code)
     assert constants and all(c.endswith("f") for c in constants if "." in c or "e" in c)
-    assert "#define MAVCTL_COS cosf" in source
+    assert "#define LAW_COS cosf" in source and "cos(" not in code
 
 
 def test_json_format_writes_controller_json_only(lqr, tmp_path):
