@@ -20,7 +20,7 @@ from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
 from .report_comparison_pages import COMPARISON_HEADER, comparison_rows, provenance_block
-from .report_layout import A4, CONTENT_TOP, page, table, wrap  # noqa: F401 - shared with the other page modules
+from .report_layout import CONTENT_TOP, page, table, wrap
 from .signals import MODE_NAMES, STATES
 
 # -- layout helpers ---------------------------------------------------------------------------

@@ -21,7 +21,6 @@ from ._schema import (UNITS, Number, Quantity, String, Validator, identifier, in
                       shown)
 from . import _files
 from .errors import SpecFileError
-from .scales import DEG
 from .scenario_kinds import (KINDS, SCENARIO_KINDS, SETTLING_CRITERIA, Criteria, GustScenario, HeadingStepScenario,
                              InitialScenario, ModeScenario, PositionStepScenario, Scaled, Scenario,
                              TurbulenceScenario, WindStepScenario, mode_perturbation)
