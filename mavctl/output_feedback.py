@@ -3,7 +3,8 @@
 :class:`OutputFeedback` wraps any :class:`~mavctl.controllers.base.ControlLaw`: at each of its
 samples it measures the true state through the sensor model (:class:`~mavctl.sensors.SensorSampler`,
 seeded), runs the Kalman filter (:class:`~mavctl.estimator.Estimator`: from a wide initial covariance,
-:func:`initial_covariance`, converging to the steady-state design) and passes
+:func:`initial_covariance`, converging to the steady-state design; or, with ``estimator="ekf"``, the
+extended Kalman filter on the averaged nonlinear model, :class:`~mavctl.ekf.ExtendedKalman`) and passes
 the estimate to the wrapped law.  It is itself a ControlLaw, so it runs at every fidelity of
 :func:`mavctl.closed_loop.simulate` without any change to the closed loop.  An LQR wrapped this
 way is the LQG controller (``mavctl verify … --sensors FILE``).
@@ -19,35 +20,51 @@ from typing import Any
 
 import numpy as np
 
+from .ekf import ExtendedKalman
+from .errors import ArgumentError
 from .estimator import Estimator, KalmanDesign, design_kalman
 from .scales import noise_scales
 from .sensors import SensorSampler, SensorSet
 from .signals import STATES
 
-__all__ = ["OutputFeedback", "initial_covariance", "output_feedback"]
+__all__ = ["ESTIMATORS", "OutputFeedback", "initial_covariance", "output_feedback"]
+
+#: the estimator kinds: the linear Kalman filter (time-varying recursion converging to the steady-state
+#: ``dlqe`` design) and the extended Kalman filter on the averaged nonlinear model
+ESTIMATORS: tuple[str, ...] = ("kalman", "ekf")
 
 
 class OutputFeedback:
     """``law`` run on the Kalman estimate from ``sensors`` (see the module docstring).
 
     kalman : the filter's design (on ``law.plant`` at the law's sample time)
-    measurements : the (y, available) of every sample since the last reset
+    estimator : "kalman" or "ekf" (:data:`ESTIMATORS`)
+    name : the law's name (default: the wrapped law's name + the sensor set's)
+    measurements, estimates : the (y, available) and the 12-state estimate [SI] of every sample since the
+        last reset
     """
 
-    def __init__(self, law: Any, sensors: SensorSet, seed: int = 0, kalman: KalmanDesign | None = None):
+    def __init__(self, law: Any, sensors: SensorSet, seed: int = 0, kalman: KalmanDesign | None = None,
+                 estimator: str = "kalman", name: str | None = None):
+        if estimator not in ESTIMATORS:
+            raise ArgumentError(f"estimator {estimator!r} is not known (allowed: {', '.join(ESTIMATORS)})")
         plant = law.plant
         self.law = law
         self.sensors = sensors
+        self.estimator = estimator
         self.kalman = kalman if kalman is not None else design_kalman(sensors, plant, law.dt)
         self.inputs, self.dt = tuple(law.inputs), law.dt
-        self.name = f"{getattr(law, 'name', type(law).__name__)}+{sensors.name}"
+        self.name = name or f"{getattr(law, 'name', type(law).__name__)}+{sensors.name}"
         self._sampler = SensorSampler(self.kalman.measurement, seed)
-        self._estimator = Estimator(self.kalman, initial_covariance(self.kalman, plant))
+        P0 = initial_covariance(self.kalman, plant)
+        self._estimator = (Estimator(self.kalman, P0) if estimator == "kalman" else
+                           ExtendedKalman(self.kalman, plant, P0, round(self.kalman.dt / plant.dt)))
         self.measurements: list[tuple[np.ndarray, np.ndarray]] = []
+        self.estimates: list[np.ndarray] = []
         self._u = np.zeros(len(self.inputs))
 
     def __getattr__(self, name: str) -> Any:
-        if name.startswith("_") or name in ("law", "kalman"):
+        if name.startswith("_") or name in ("law", "kalman", "estimator", "sensors"):
             raise AttributeError(name)
         return getattr(self.law, name)   # the design: plant, K, spec, fallback_counts, …
 
@@ -56,6 +73,7 @@ class OutputFeedback:
         self._sampler.reset()
         self._estimator.reset()
         self.measurements = []
+        self.estimates = []
         self._u = np.zeros(len(self.inputs))
 
     def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
@@ -63,6 +81,7 @@ class OutputFeedback:
         y, available = self._sampler.measure(x, self._u)
         self.measurements.append((y, available))
         estimate = self._estimator.update(y, available)
+        self.estimates.append(estimate)
         u = np.asarray(self.law.step(estimate, reference), dtype=float)
         self._u = self._applied(u)
         self._estimator.predict(self._u)
@@ -87,6 +106,7 @@ def initial_covariance(kalman: KalmanDesign, plant: Any) -> np.ndarray:
     return P0
 
 
-def output_feedback(law: Any, sensors: SensorSet, seed: int = 0) -> OutputFeedback:
-    """``law`` on the Kalman estimate from ``sensors`` (an LQR law: LQG)."""
-    return OutputFeedback(law, sensors, seed)
+def output_feedback(law: Any, sensors: SensorSet, seed: int = 0, estimator: str = "kalman",
+                    name: str | None = None) -> OutputFeedback:
+    """``law`` on the estimate from ``sensors`` (an LQR law: LQG) by the ``estimator`` ("kalman" or "ekf")."""
+    return OutputFeedback(law, sensors, seed, estimator=estimator, name=name)

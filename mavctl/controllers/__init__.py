@@ -1,4 +1,5 @@
-"""Controller synthesis: LQR, pole placement, linear MPC (OSQP), nonlinear MPC (CasADi).
+"""Controller synthesis: LQR, pole placement, linear MPC (OSQP), nonlinear MPC (CasADi), LQG (an LQR on the
+estimate).
 
 Every method takes a :class:`~mavctl.plant.Plant` and a validated
 :class:`~mavctl.controllers.spec.ControllerSpec` and returns a
@@ -26,7 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = ["ControlLaw", "Controller", "ControllerSpec", "Design", "LQRDesign", "LQRResult", "MPCController",
            "MPCDesign", "MPCOptions", "NMPCController", "NMPCDesign", "NMPCOptions", "PolePlacementDesign", "Weights",
-           "bryson_weights", "bundled_specs", "design", "design_for", "design_lqr", "design_matrices", "design_mpc",
+           "bryson_weights", "bundled_specs", "design", "design_for", "design_lqg", "design_lqr", "design_matrices", "design_mpc",
            "design_nmpc", "design_pole_placement", "linear_design_model", "load_spec", "lqr_gain"]
 
 #: where each name lives: imported on first use, so that loading a spec (a bad spec file's
@@ -38,6 +39,7 @@ _LAZY: dict[str, str] = {
     **dict.fromkeys(("MPCController", "MPCDesign", "design_mpc"), ".mpc"),
     **dict.fromkeys(("NMPCController", "NMPCDesign", "design_nmpc"), ".nmpc"),
     **dict.fromkeys(("PolePlacementDesign", "design_pole_placement"), ".pole_placement"),
+    "design_lqg": ".lqg",
 }
 
 
@@ -45,7 +47,8 @@ def __getattr__(name: str) -> Any:
     if name == "DESIGNERS":
         #: The synthesis routine of each spec ``type``.
         value: Any = {"lqr": __getattr__("design_lqr"), "pole_placement": __getattr__("design_pole_placement"),
-                      "mpc": __getattr__("design_mpc"), "nmpc": __getattr__("design_nmpc")}
+                      "mpc": __getattr__("design_mpc"), "nmpc": __getattr__("design_nmpc"),
+                             "lqg": __getattr__("design_lqg")}
     elif name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name], __name__), name)
     else:

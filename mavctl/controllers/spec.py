@@ -21,11 +21,11 @@ from pathlib import Path
 from typing import Any
 
 from .. import _files
-from .._schema import Bool, Number, Quantity, String, Table, Validator, identifier, in_range, positive
+from .._schema import Bool, Number, Quantity, String, Table, Validator, identifier, in_range, nonnegative, positive
 from ..errors import SpecFileError
 from ..scales import DEG
 
-TYPES: tuple[str, ...] = ("lqr", "pole_placement", "mpc", "nmpc")
+TYPES: tuple[str, ...] = ("lqr", "pole_placement", "mpc", "nmpc", "lqg")
 
 _positive_number = lambda default, doc="": Number(required=False, default=default, check=positive, doc=doc)  # noqa: E731
 
@@ -104,6 +104,18 @@ SCHEMA: dict[str, Any] = {
         "rate_limits": Bool(required=False, default=True, doc="enforce the vehicle's input rate limits"),
         "max_iterations": Number(required=False, default=4000, integer=True, check=in_range(1, 10**7)),
         "tolerance": _positive_number(1e-7, "OSQP eps_abs and eps_rel"),
+    }, required=False),
+    "estimator": Table({
+        "sensors": String(required=False, default="default",
+                          doc="the sensor file: \"default\" (mavctl/data/default_sensors.toml) or a path relative "
+                              "to the spec"),
+        "kind": String(required=False, default="kalman", choices=("kalman", "ekf"),
+                       doc="the linear Kalman filter or the extended Kalman filter on the averaged model"),
+        "process_noise": Number(required=False, default=None, check=positive,
+                                doc="the estimator's process noise, × each state's noise scale (default: the "
+                                    "sensor file's)"),
+        "wind_noise": Number(required=False, default=None, check=nonnegative,
+                             doc="the estimator's random-walk wind per sample, × U (default: the sensor file's)"),
     }, required=False),
     "nmpc": Table({
         "horizon": Number(required=False, default=10, integer=True, check=in_range(1, 200)),
@@ -198,6 +210,20 @@ class MPCOptions:
 
 
 @dataclass(frozen=True)
+class EstimatorOptions:
+    """``[estimator]`` of an ``lqg`` spec (see :mod:`mavctl.controllers.lqg`).
+
+    sensors : "default" or the sensor file's path (resolved against the spec's directory);
+    kind : "kalman" or "ekf";  process_noise, wind_noise : overrides of the sensor file's [-] (None: its own)
+    """
+
+    sensors: str
+    kind: str
+    process_noise: float | None
+    wind_noise: float | None
+
+
+@dataclass(frozen=True)
 class NMPCOptions:
     """``[nmpc]`` of a spec (see :mod:`mavctl.controllers.nmpc`; choices in :data:`SCHEMA`).
 
@@ -247,6 +273,7 @@ class ControllerSpec:
     nmpc: NMPCOptions
     path: str | None = None
     reference_filter_wingbeats: float = 0.0
+    estimator: EstimatorOptions | None = None
 
     @property
     def discrete(self) -> bool:
@@ -290,6 +317,7 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
     if d["type"] in ("mpc", "nmpc") and d["time"] != "discrete":
         raise SpecFileError(f"{path}: time: {d['type']} works on the discrete plant; got {d['time']!r}")
     _check_design_model(d, path)
+    estimator = _estimator_options(d, raw, path)
     poles = d["poles"]
     for axis in ("heave", "longitudinal", "lateral"):
         a = poles[axis]
@@ -309,7 +337,27 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
                           sample_wingbeats=d["sample_wingbeats"], design_model=d["design_model"],
                           integral_action=d["integral_action"], weights=_typed(Weights, d["weights"]),
                           poles=pole_spec, mpc=_typed(MPCOptions, d["mpc"]), nmpc=_typed(NMPCOptions, d["nmpc"]),
-                          path=str(path), reference_filter_wingbeats=float(d["reference_filter_wingbeats"]))
+                          path=str(path), reference_filter_wingbeats=float(d["reference_filter_wingbeats"]),
+                          estimator=estimator)
+
+
+def _estimator_options(d: dict, raw: dict, path: str | Path) -> EstimatorOptions | None:
+    """The ``[estimator]`` of an lqg spec (its sensor file must exist); an error for any other type."""
+    if d["type"] != "lqg":
+        if "estimator" in raw:
+            raise SpecFileError(f"{path}: estimator: an [estimator] table belongs to type = \"lqg\" (got type = "
+                                f"{d['type']!r}; to run another law on the estimate use verify --sensors)")
+        return None
+    e = d["estimator"]
+    sensors = e["sensors"]
+    if sensors != "default":
+        where = Path(sensors) if Path(sensors).is_absolute() or path is None else Path(path).parent / sensors
+        if not where.is_file():
+            raise SpecFileError(f"{path}: estimator.sensors: no sensor file {str(where)!r} (a path relative to the "
+                                "spec, or \"default\")")
+        sensors = str(where)
+    return EstimatorOptions(sensors=sensors, kind=e["kind"], process_noise=e["process_noise"],
+                            wind_noise=e["wind_noise"])
 
 
 def _parse_poles(values: Any, path) -> list[complex]:
