@@ -208,8 +208,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _hardware_in_the_loop(args: argparse.Namespace):
-    """``--actuators FILE`` and ``--sensors FILE``, read and validated now: (a function putting a law
-    behind its actuators (:class:`mavctl.actuators.WithActuators`) and on the Kalman estimate
+    """``--actuators FILE``, ``--sensors FILE`` and ``--estimator KIND``, read and validated now: (a function
+    putting a law behind its actuators (:class:`mavctl.actuators.WithActuators`) and on the estimate
     (:func:`mavctl.output_feedback.output_feedback`, seeded by ``--seed``), the settings for the JSON)."""
     from .actuators import WithActuators, load_actuators
     from .output_feedback import output_feedback
@@ -217,12 +217,16 @@ def _hardware_in_the_loop(args: argparse.Namespace):
 
     actuators = None if args.actuators is None else load_actuators(args.actuators)
     sensors = None if args.sensors is None else load_sensors(None if args.sensors == "default" else args.sensors)
+    if args.estimator is not None and sensors is None:
+        raise ArgumentError("--estimator goes with --sensors FILE (the estimator runs on the sensors)")
+    estimator = args.estimator or "kalman"
 
     def wrap(law):
         if actuators is not None:
             law = WithActuators(law, actuators)
-        return law if sensors is None else output_feedback(law, sensors, args.seed)
+        return law if sensors is None else output_feedback(law, sensors, args.seed, estimator=estimator)
     settings = {"sensors": None if sensors is None else sensors.to_dict(),
+                "estimator": None if sensors is None else estimator,
                 "actuators": None if actuators is None else actuators.to_dict()}
     return wrap, settings
 

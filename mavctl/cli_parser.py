@@ -163,6 +163,9 @@ def _add_verify(sub) -> None:
                    help="output feedback: the controller runs on the steady-state Kalman estimate from the "
                         "sensors of FILE (a [sensors] table; 'default' for mavctl/data/default_sensors.toml); "
                         "the sensor noise is seeded by --seed")
+    p.add_argument("--estimator", default=None, choices=("kalman", "ekf"),
+                   help="with --sensors: the linear Kalman filter (default) or the extended Kalman filter on the "
+                        "averaged nonlinear model")
     p.add_argument("--actuators", default=None, metavar="FILE",
                    help="actuator dynamics of FILE (an [actuators] table: per input a first- or second-order "
                         "response, rate limit, deadband) between the controller and the vehicle")
