@@ -28,6 +28,8 @@ import control
 import numpy as np
 import scipy.linalg
 
+from .controllers.lqr import SYNTHESIS_ERRORS
+from .errors import ArgumentError
 from .plant import Plant
 from .scales import noise_scales
 from .sensors import MeasurementModel, SensorSet, measurement_model
@@ -121,7 +123,12 @@ def design_kalman(sensors: SensorSet, plant: Plant, dt: float | None = None) -> 
     wind_std = sensors.wind_noise * plant.vehicle.mean_flapping_speed
     states, A, B, C, Q = _augmented(plant, mm, dt, q_x, wind_std)
     R = mm.R
-    L, P, _ = control.dlqe(A, np.eye(len(states)), C, Q, R)
+    try:
+        L, P, _ = control.dlqe(A, np.eye(len(states)), C, Q, R)
+    except SYNTHESIS_ERRORS as exc:
+        raise ArgumentError(f"sensor set {sensors.name!r}: no Kalman filter on {plant.vehicle.name} ({' '.join(str(exc).split())}); the "
+                            "sensors must see every state that does not decay by itself (a gyro alone does not see "
+                            "position or attitude: add motion capture)") from None
     L, P = np.asarray(L), np.asarray(P)
     P = 0.5 * (P + P.T)
     M = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)

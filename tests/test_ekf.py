@@ -141,12 +141,18 @@ GOOD = {"schema": 1, "name": "g", "type": "lqg", "estimator": {"sensors": "defau
 
 
 def test_a_sensor_file_relative_to_the_spec(tmp_path):
-    (tmp_path / "s.toml").write_text('schema = 1\n[sensors]\nname = "g"\n[sensors.gyro]\n'
-                                     'noise_density = { value = 0.01, unit = "deg/s/sqrt(Hz)" }\n'
-                                     'rate = { value = 1000, unit = "Hz" }\n')
+    gyro = ('schema = 1\n[sensors]\nname = "g"\n[sensors.gyro]\nrate = { value = 1000, unit = "Hz" }\n'
+            'noise_density = { value = 0.01, unit = "deg/s/sqrt(Hz)" }\n')
+    mocap = ('[sensors.motion_capture]\nposition_noise = { value = 0.2, unit = "mm" }\nlatency_beats = 0\n'
+             'attitude_noise = { value = 0.2, unit = "deg" }\nrate = { value = 200, unit = "Hz" }\n')
+    (tmp_path / "s.toml").write_text(gyro + mocap)
     spec = parse_spec({**GOOD, "estimator": {"sensors": "s.toml"}}, tmp_path / "g.toml")
     assert spec.estimator.sensors == str(tmp_path / "s.toml")
-    assert design(build_plant("hawkmoth"), spec).sensors.gyro.rate == 1000
+    assert design(build_plant("hawkmoth"), spec).sensors.motion_capture.rate == 200
+    (tmp_path / "s.toml").write_text(gyro)          # a gyro alone cannot see position: one clear error
+    with pytest.raises(ArgumentError, match="sensor set 'g': no Kalman filter on .*add motion capture") as err:
+        design(build_plant("hawkmoth"), spec)
+    assert "\n" not in str(err.value)
 
 
 @pytest.mark.parametrize("change, key", [
