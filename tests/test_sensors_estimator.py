@@ -194,10 +194,12 @@ def test_bad_actuator_tables_get_one_line_errors(table, key):
     assert str(err.value).startswith(f"a.toml: {key}") and "\n" not in str(err.value)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("vehicle", ["fruit_fly", "hawkmoth", "stalk_eyed_fly"])
-def test_lqg_on_the_default_sensors_passes_the_default_scenarios(vehicle):
-    """LQR on the Kalman estimate (LQG) with the default sensor set, linear and averaged fidelities.
-    (The bumblebee fails one run, initial_forward_speed at the linear fidelity, by one beat: README.)"""
+def test_lqr_on_the_default_sensors_passes_the_default_scenarios(vehicle):
+    """lqr.toml on the Kalman estimate with the default sensor set, linear and averaged fidelities.
+    (The bumblebee fails one run, initial_forward_speed, by one beat: README; the lqg spec, whose
+    position weight is 0.5 R, passes on all four, tests/test_ekf.py.)"""
     from mavctl.verify import verify
 
     result = verify(output_feedback(design_for(vehicle, "lqr"), DEFAULT), fidelities=("linear", "averaged"),
