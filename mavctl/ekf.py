@@ -60,12 +60,15 @@ class ExtendedKalman(Estimator):
     """
 
     def __init__(self, kalman: KalmanDesign, plant: Plant, initial_covariance: np.ndarray, beats: int = 1):
-        averaged = stepper(plant, "averaged")
         self.plant = plant
         self.beats = int(beats)
-        self._map = beat_jacobian(averaged.f)
         self._wind = slice(_N, _N + 3) if "wind_x" in kalman.states else None
         super().__init__(kalman, initial_covariance)
+
+    @property
+    def _map(self) -> ca.Function:
+        """The averaged beat and its Jacobians (built once per model, shared; not pickled: a worker rebuilds it)."""
+        return beat_jacobian(stepper(self.plant, "averaged").f)
 
     def propagate(self, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(z⁺, F): the augmented state ``z`` advanced one sample with input ``u`` [SI] held over it, and the
