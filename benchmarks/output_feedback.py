@@ -18,11 +18,12 @@ import numpy as np
 
 from mavctl.closed_loop import simulate
 from mavctl.controllers import design_for, load_spec
+from mavctl.controllers.spec import ESTIMATORS
 from mavctl.metrics import compute_metrics
 from mavctl.output_feedback import output_feedback
 from mavctl.scenarios import load_scenarios
 from mavctl.sensors import load_sensors
-from mavctl.signals import STATE_INDEX
+from mavctl.signals import FIDELITIES, STATE_INDEX
 
 VEHICLES = ("fruit_fly", "hawkmoth", "stalk_eyed_fly", "bumblebee")
 _POS = [STATE_INDEX[s] for s in ("x", "y", "z")]
@@ -39,8 +40,8 @@ def _row(law, scenarios, fidelity):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fidelity", default="averaged", choices=("linear", "averaged", "resolved"))
-    parser.add_argument("--estimator", default="kalman", choices=("kalman", "ekf"))
+    parser.add_argument("--fidelity", default="averaged", choices=FIDELITIES)
+    parser.add_argument("--estimator", default="kalman", choices=ESTIMATORS)
     args = parser.parse_args()
     scenarios = {s.name: s for s in load_scenarios()}
     sensors = load_sensors()

@@ -11,6 +11,7 @@ from . import __version__
 from . import cli_commands as commands
 from ._cli_types import MAX_SAMPLES, MAX_WORKERS, integer, real, scheduler_address
 from ._schema import shown_text
+from .controllers.spec import ESTIMATORS
 from .signals import EXPORT_FORMATS, METHODS, PRECISIONS
 
 
@@ -163,7 +164,7 @@ def _add_verify(sub) -> None:
                    help="output feedback: the controller runs on the steady-state Kalman estimate from the "
                         "sensors of FILE (a [sensors] table; 'default' for mavctl/data/default_sensors.toml); "
                         "the sensor noise is seeded by --seed")
-    p.add_argument("--estimator", default=None, choices=("kalman", "ekf"),
+    p.add_argument("--estimator", default=None, choices=ESTIMATORS,
                    help="with --sensors: the linear Kalman filter (default) or the extended Kalman filter on the "
                         "averaged nonlinear model")
     p.add_argument("--actuators", default=None, metavar="FILE",

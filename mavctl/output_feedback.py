@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .controllers.spec import ESTIMATORS
 from .ekf import ExtendedKalman
 from .errors import ArgumentError
 from .estimator import Estimator, KalmanDesign, design_kalman
@@ -29,9 +30,6 @@ from .signals import STATES
 
 __all__ = ["ESTIMATORS", "OutputFeedback", "initial_covariance", "output_feedback"]
 
-#: the estimator kinds: the linear Kalman filter (time-varying recursion converging to the steady-state
-#: ``dlqe`` design) and the extended Kalman filter on the averaged nonlinear model
-ESTIMATORS: tuple[str, ...] = ("kalman", "ekf")
 
 
 class OutputFeedback:

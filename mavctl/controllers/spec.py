@@ -27,6 +27,10 @@ from ..scales import DEG
 
 TYPES: tuple[str, ...] = ("lqr", "pole_placement", "mpc", "nmpc", "lqg")
 
+#: the estimators a law may run on (:mod:`mavctl.output_feedback`): the linear Kalman filter (a time-varying
+#: recursion converging to the steady-state ``dlqe`` design) and the extended Kalman filter on the averaged model
+ESTIMATORS: tuple[str, ...] = ("kalman", "ekf")
+
 _positive_number = lambda default, doc="": Number(required=False, default=default, check=positive, doc=doc)  # noqa: E731
 
 #: how far a Bryson excursion may be from its default (both ways): Q and R stay representable and
@@ -109,7 +113,7 @@ SCHEMA: dict[str, Any] = {
         "sensors": String(required=False, default="default",
                           doc="the sensor file: \"default\" (mavctl/data/default_sensors.toml) or a path relative "
                               "to the spec"),
-        "kind": String(required=False, default="kalman", choices=("kalman", "ekf"),
+        "kind": String(required=False, default="kalman", choices=ESTIMATORS,
                        doc="the linear Kalman filter or the extended Kalman filter on the averaged model"),
         "process_noise": Number(required=False, default=None, check=positive,
                                 doc="the estimator's process noise, × each state's noise scale (default: the "
