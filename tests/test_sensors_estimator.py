@@ -194,7 +194,6 @@ def test_bad_actuator_tables_get_one_line_errors(table, key):
     assert str(err.value).startswith(f"a.toml: {key}") and "\n" not in str(err.value)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("vehicle", ["fruit_fly", "hawkmoth", "stalk_eyed_fly"])
 def test_lqr_on_the_default_sensors_passes_the_default_scenarios(vehicle):
     """lqr.toml on the Kalman estimate with the default sensor set, linear and averaged fidelities.
