@@ -10,7 +10,10 @@
   (:mod:`mavctl.export_linear` for LQR, pole placement and ``from_gain`` laws;
   ``mavctl.export_mpc`` / ``mavctl.export_nmpc`` for MPC and NMPC), ``mavctl_spec_hash.h``
   (``MAVCTL_SPEC_HASH``) and, unless the law's sources define ``mavctl_spec_hash``, ``mavctl_hash.c``; a
-  ``Makefile`` and a ``main.c`` example (the law-independent C text is in :mod:`mavctl.export_c`).
+  ``Makefile`` and a ``main.c`` example (the law-independent C text is in :mod:`mavctl.export_c`);
+- for a law run on a Kalman estimate (:class:`~mavctl.output_feedback.OutputFeedback`, e.g. LQG) the
+  estimator too: ``mavctl_estimator.h`` (the measurement vector and ``mavctl_step_measured``),
+  its data and C (:mod:`mavctl.export_estimator`), and an ``estimator`` section in ``controller.json``.
 
 The C API (``mavctl_controller.h``)::
 
@@ -54,6 +57,7 @@ from .errors import ExportError
 from .export_c import (HASH_FILE, HASH_HEADER, HEADER_FILE, JSON_FILE, STRICT_CFLAGS, VENDOR_CFLAGS, CSources, c_array,
                        c_literal, defines_spec_hash, hash_header, hash_source, header_text, is_own_source, main_text,
                        makefile_text)
+from .export_estimator import estimator_json, estimator_sources, exportable_estimator, is_output_feedback
 from .scales import state_scales
 from .signals import EXPORT_FORMATS, INPUT_UNITS, PRECISIONS, STATE_UNITS, STATES
 
@@ -84,10 +88,11 @@ class ExportResult:
     kind: str
     fmt: str
     precision: str
+    estimator: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {"directory": str(self.directory), "files": list(self.files), "spec_hash": self.spec_hash,
-                "kind": self.kind, "format": self.fmt, "precision": self.precision}
+                "kind": self.kind, "format": self.fmt, "precision": self.precision, "estimator": self.estimator}
 
 
 # -- hashes -----------------------------------------------------------------------------
@@ -118,7 +123,12 @@ def _canonical(obj: Any) -> bytes:
 def controller_hash(controller: Controller) -> str:
     """:func:`law_hash` of a controller: its spec file's bytes (and the spec as loaded, so an
     in-memory change counts), its vehicle file's bytes (and the vehicle as loaded), the plant's
-    method and inputs; for a gain designed elsewhere the gain itself and dt in place of a spec."""
+    method and inputs; for a gain designed elsewhere the gain itself and dt in place of a spec; for
+    a law on an estimate (OutputFeedback) the law's hash, the sensor set and the estimator's kind."""
+    if is_output_feedback(controller):
+        law, _kalman, P0 = exportable_estimator(controller)
+        sensors = {"sensors": controller.sensors.to_dict(), "estimator": "kalman", "time_varying": P0 is not None}
+        return law_hash(controller_hash(law).encode(), b"", extra=_canonical(sensors))
     spec, plant = controller.spec, controller.plant
     if spec is not None:
         described = {k: v for k, v in dataclasses.asdict(spec).items() if k != "path"}
@@ -185,7 +195,9 @@ def controller_json(controller: Controller, precision: str = "double") -> dict[s
         "spec_hash": controller_hash(controller),
     }
     if controller.kind in JSON_EXTRAS:
-        data.update(_generator(JSON_EXTRAS, controller.kind)(controller))
+        data.update(_generator(JSON_EXTRAS, controller.kind)(_law_of(controller)))
+    if is_output_feedback(controller):
+        data.update(estimator_json(controller))
     return data
 
 
@@ -201,12 +213,22 @@ def _generator(table: dict[str, tuple[str, str]], kind: str):
         raise ExportError(f"export of {kind} controllers is not yet available ({module} is missing)") from None
 
 
+def _law_of(controller: Controller) -> Controller:
+    """The law itself: a law run on an estimate (OutputFeedback) is exported as its law plus its estimator."""
+    return exportable_estimator(controller)[0] if is_output_feedback(controller) else controller
+
+
 def c_sources(controller: Controller, precision: str = "double") -> CSources:
-    """The C of ``controller``'s law by its kind (:data:`GENERATORS`), with the header and the hash file."""
+    """The C of ``controller``'s law by its kind (:data:`GENERATORS`), with the header and the hash file;
+    for a law on an estimate, its estimator's C too (:mod:`mavctl.export_estimator`)."""
     if controller.kind not in GENERATORS:
         raise ExportError(f"controller {controller.name!r}: kind {controller.kind!r} cannot be exported "
                           f"(exportable: {', '.join(GENERATORS)})")
-    law = _generator(GENERATORS, controller.kind)(controller, precision)
+    law = _generator(GENERATORS, controller.kind)(_law_of(controller), precision)
+    if is_output_feedback(controller):
+        estimator = estimator_sources(controller, precision)
+        law = CSources(files={**law.files, **estimator.files}, sources=law.sources + estimator.sources,
+                       include_dirs=law.include_dirs, cflags=law.cflags)
     files = {**law.files, HEADER_FILE: header_text(controller, precision),
              HASH_HEADER: hash_header(controller_hash(controller))}
     sources = tuple(law.sources)
@@ -304,4 +326,4 @@ def export_controller(controller: Controller, directory: str | Path, *, fmt: str
         shutil.rmtree(staging, ignore_errors=True)
     spec_hash = json.loads(files[JSON_FILE])["spec_hash"]
     return ExportResult(directory=out, files=tuple(files), spec_hash=spec_hash, kind=controller.kind, fmt=fmt,
-                        precision=precision)
+                        precision=precision, estimator=is_output_feedback(controller))
