@@ -11,6 +11,7 @@ An :class:`~mavctl.output_feedback.OutputFeedback` around an exportable law (LQR
                                    mavctl_real estimate[MAVCTL_NX]);  /* -1: an available y not finite */
       void mavctl_estimator_predict(const mavctl_real u[MAVCTL_NU]);  /* the input applied */
       void mavctl_estimator_applied(const mavctl_real command[MAVCTL_NU], mavctl_real applied[MAVCTL_NU]);
+      void mavctl_estimator_input(mavctl_real u[MAVCTL_NU]);  /* the input of the last prediction */
       void mavctl_measured_reset(void);     /* mavctl_reset and mavctl_estimator_reset */
       int  mavctl_step_measured(const mavctl_real y[MAVCTL_NY], const int available[MAVCTL_NY],
                                 const mavctl_real reference[MAVCTL_NX], mavctl_real inputs[MAVCTL_NU]);
@@ -149,6 +150,8 @@ int mavctl_estimator_update(const mavctl_real y[MAVCTL_NY], const int available[
 void mavctl_estimator_predict(const mavctl_real u[MAVCTL_NU]);
 /* the input the vehicle gets for a command: within the range, then the rate from the last applied input */
 void mavctl_estimator_applied(const mavctl_real command[MAVCTL_NU], mavctl_real applied[MAVCTL_NU]);
+/* the input of the last prediction (the applied input of the last sample; 0 after a reset) */
+void mavctl_estimator_input(mavctl_real u[MAVCTL_NU]);
 /* one sample: update, mavctl_step on the estimate (its status returned), predict with the applied input */
 int mavctl_step_measured(const mavctl_real y[MAVCTL_NY], const int available[MAVCTL_NY],
                          const mavctl_real reference[MAVCTL_NX], mavctl_real inputs[MAVCTL_NU]);

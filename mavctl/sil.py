@@ -31,12 +31,13 @@ from .closed_loop import Run, SimulationOptions, simulate
 from .controllers.base import STATE_LIMIT, Controller
 from .errors import ArgumentError, ExportError
 from .export import JSON_FILE, STRICT_CFLAGS, VENDOR_CFLAGS, controller_hash, is_own_source
+from .export_estimator import is_output_feedback
 from .metrics import compute_metrics, verdict
 from .scenarios import Scenario, load_scenarios
 from .signals import STATES
 
 __all__ = ["CController", "ImplementationDifference", "build_shared_library", "compare", "compile_objects",
-           "link_arguments", "load", "read_package", "tolerance"]
+           "link_arguments", "load", "read_package", "side_by_side", "tolerance"]
 
 #: the largest input difference [SI] of C from Python that counts as equal, per precision: the
 #: acceptance target 1e-9 in double; in single, 1e-5 x each input's half range (float32 carries
@@ -207,6 +208,11 @@ def load(directory: str | Path, controller: Controller | None = None) -> CContro
     """
     package = read_package(directory)
     if controller is not None:
+        if is_output_feedback(controller) != ("estimator" in package):
+            raise ExportError(f"export in {shown_text(directory)} " + (
+                "holds an estimator: run it on the sensors it was exported with (--sensors FILE)"
+                if "estimator" in package else "has no estimator: re-export with the sensors "
+                "(mavctl export … --sensors FILE) to run the law on the estimate in C"))
         expected = controller_hash(controller)
         if package.get("spec_hash") != expected:
             raise ExportError(f"export in {shown_text(directory)} was made from a different spec/vehicle (hash "
@@ -292,13 +298,19 @@ def compare(controller: Controller, c_controller: CController, scenarios: Sequen
     if tuple(controller.inputs) != tuple(c_controller.inputs):
         raise ArgumentError(f"the C controller's inputs {c_controller.inputs} differ from the Python "
                             f"controller's {tuple(controller.inputs)}")
+    return side_by_side(_SideBySide(controller, c_controller), scenarios, fidelities, options)
+
+
+def side_by_side(law: Any, scenarios: Sequence[Scenario] | None, fidelities: Sequence[str],
+                 options: SimulationOptions) -> list[ImplementationDifference]:
+    """Every scenario at every fidelity with ``law`` (a C law with its Python law beside it: ``plant``,
+    ``largest``, ``share``, ``reset``) in the loop: an :class:`ImplementationDifference` per run."""
     scenarios = load_scenarios() if scenarios is None else list(scenarios)
-    law = _SideBySide(controller, c_controller)
     out = []
     for scenario in scenarios:
         for fidelity in fidelities:
-            run: Run = simulate(law, scenario, fidelity, plant=controller.plant, options=options)
-            v = verdict(compute_metrics(run, controller.plant), run)
+            run: Run = simulate(law, scenario, fidelity, plant=law.plant, options=options)
+            v = verdict(compute_metrics(run, law.plant), run)
             out.append(ImplementationDifference(scenario.name, fidelity, run.samples, law.largest, law.share,
                                                 v.passed))
     return out

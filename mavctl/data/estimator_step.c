@@ -205,6 +205,12 @@ void mavctl_estimator_applied(const mavctl_real command[MAVCTL_NU], mavctl_real 
     }
 }
 
+void mavctl_estimator_input(mavctl_real u[MAVCTL_NU])
+{
+    int j;
+    for (j = 0; j < NU; j++) u[j] = u_prev[j];
+}
+
 int mavctl_step_measured(const mavctl_real y[MAVCTL_NY], const int available[MAVCTL_NY],
                          const mavctl_real reference[MAVCTL_NX], mavctl_real inputs[MAVCTL_NU])
 {
