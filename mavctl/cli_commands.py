@@ -172,17 +172,25 @@ def cmd_verify(args: argparse.Namespace) -> int:
     performance = _performance_campaign(args, scenarios, options)  # checked here, run after the verification
     hardware, hardware_settings = _hardware_in_the_loop(args)   # the files checked before any compute
     controller = law = design_for(args.plant, args.spec)
-    if export_dir is not None:
-        from .sil import load
+    from .sil_estimator import has_estimator
 
-        law = load(export_dir, controller)
-    law = hardware(law)
+    if export_dir is not None and has_estimator(export_dir):   # the estimator and the law in C (issue 16)
+        from .sil_estimator import load as load_measured
+
+        controller = hardware(controller)   # the Python law on the estimate the C implements
+        law = load_measured(export_dir, controller, args.seed)
+    else:
+        if export_dir is not None:
+            from .sil import load
+
+            law = load(export_dir, controller)
+        law = hardware(law)
     result = verify(law, scenarios, fidelities, options, margins=not args.no_margins,
                     monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
                     scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty())
     differences = None
     if args.compare_impl:
-        from .sil import compare
+        from .sil_estimator import compare
 
         differences = compare(controller, law, scenarios, fidelities, options)
     agree = differences is None or all(d.agrees for d in differences)
@@ -320,13 +328,31 @@ def cmd_export(args: argparse.Namespace) -> int:
     from .export import check_export_directory, export_controller
 
     check_export_directory(args.output)
+    sensors = _export_sensors(args.sensors)
     controller = design_for(args.plant, args.spec)
+    if sensors is not None:
+        from .export_estimator import is_output_feedback
+        from .output_feedback import output_feedback
+
+        if is_output_feedback(controller):
+            raise ArgumentError(f"--sensors: the spec {args.spec!r} already runs on an estimator (its own sensors); "
+                                "export it without --sensors")
+        controller = output_feedback(controller, sensors)
     result = export_controller(controller, args.output, fmt=args.format, precision=args.precision)
     if args.json:
         print_json(result.to_dict())
     else:
         print(format_export(result))
     return 0
+
+
+def _export_sensors(path: str | None):
+    """``mavctl export --sensors FILE|default``: the sensor set, read and validated before any compute."""
+    if path is None:
+        return None
+    from .sensors import load_sensors
+
+    return load_sensors(None if path == "default" else path)
 
 
 # -- sweep ------------------------------------------------------------------------------

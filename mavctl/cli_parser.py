@@ -245,6 +245,11 @@ def _add_export(sub) -> None:
                    help="c: controller.json and the C sources (default); json: controller.json only")
     p.add_argument("--precision", choices=PRECISIONS, default="double",
                    help="the C type of all arithmetic: double (default) or single (float)")
+    # -- the estimator exported with the law (mavctl.export_estimator) --
+    p.add_argument("--sensors", default=None, metavar="FILE",
+                   help="export the law on the Kalman estimate from the sensors of FILE ('default' for "
+                        "mavctl/data/default_sensors.toml): the estimator's C with the law, mavctl_step_measured")
+    # -- end estimator export --
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_export)
 

@@ -196,8 +196,11 @@ def controller_json(controller: Controller, precision: str = "double") -> dict[s
     }
     if controller.kind in JSON_EXTRAS:
         data.update(_generator(JSON_EXTRAS, controller.kind)(_law_of(controller)))
-    if is_output_feedback(controller):
-        data.update(estimator_json(controller))
+    if is_output_feedback(controller):   # the estimator's tolerance, or the solver's when larger
+        estimator = estimator_json(controller, precision)
+        estimator["input_tolerance"] = np.maximum(estimator["input_tolerance"],
+                                                  data.get("input_tolerance", 0.0)).tolist()
+        data.update(estimator)
     return data
 
 

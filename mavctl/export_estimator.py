@@ -44,10 +44,14 @@ from .export_c import HEADER_FILE, CSources, c_array, template
 from .output_feedback import OutputFeedback
 from .signals import STATE_UNITS
 
-__all__ = ["ESTIMATOR_HEADER", "estimator_json", "estimator_sources", "exportable_estimator", "is_output_feedback",
+__all__ = ["ESTIMATOR_HEADER", "RELATIVE_TOLERANCE", "estimator_json", "estimator_sources", "exportable_estimator", "is_output_feedback",
            "measurement_units", "step_limit"]
 
 ESTIMATOR_HEADER, DATA_HEADER, SOURCE_FILE = "mavctl_estimator.h", "mavctl_estimator_data.h", "mavctl_estimator.c"
+#: the largest input difference of the C from Python that counts as equal (mavctl.sil.tolerance), as a
+#: fraction of each input's half range: 1e-9 in double; in single 1e-4 (float32 round-off in the
+#: filter and the law, the gain's terms partly cancelling; measured ≤ 7.4e-5, fruit fly turbulence)
+RELATIVE_TOLERANCE = {"double": 1e-9, "single": 1e-4}
 #: the unit of a measured signal by its sensor group
 _GROUP_UNITS = {"accel": "m/s^2"}
 
@@ -98,11 +102,13 @@ def _measurement_rows(kalman: KalmanDesign) -> list[dict[str, Any]]:
              "noise_std": float(mm.noise_std[i])} for i, n in enumerate(mm.outputs)]
 
 
-def estimator_json(controller: OutputFeedback) -> dict[str, Any]:
-    """The estimator's part of ``controller.json``: the measurement vector, the filter's matrices, the rule."""
+def estimator_json(controller: OutputFeedback, precision: str = "double") -> dict[str, Any]:
+    """The estimator's part of ``controller.json``: the measurement vector, the filter's matrices, the rule;
+    and ``input_tolerance`` (:data:`RELATIVE_TOLERANCE` × each input's half range)."""
     _law, k, P0 = exportable_estimator(controller)
-    limit = step_limit(controller)
-    return {"estimator": {
+    limit, lim = step_limit(controller), controller.plant.limits
+    tolerance = RELATIVE_TOLERANCE[precision] * 0.5 * (np.asarray(lim.upper) - np.asarray(lim.lower))
+    return {"input_tolerance": tolerance.tolist(), "estimator": {
         "kind": "kalman", "sensors": controller.sensors.to_dict(), "states": list(k.states),
         "measurements": _measurement_rows(k),
         "sample": "y, available -> update (rows not available skipped) -> the law on the 12-state estimate -> "
