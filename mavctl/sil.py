@@ -45,6 +45,9 @@ __all__ = ["CController", "ImplementationDifference", "build_shared_library", "c
 DOUBLE_TOLERANCE = 1e-9
 SINGLE_RELATIVE_TOLERANCE = 1e-5
 
+#: the name of the SIL criterion: |u_C − u_Python| within the tolerance (:func:`tolerance`) on every input
+CRITERION = "implementation_tolerance"
+
 #: what a CController passes through from the Python controller it implements (the design)
 DESIGN_ATTRIBUTES = ("plant", "design", "K", "integral", "spec", "kind", "closed_loop_eigenvalues", "stable",
                      "sample_time", "sample_wingbeats", "states", "design_model", "design_model_name")
@@ -255,12 +258,13 @@ class ImplementationDifference:
 
     @property
     def agrees(self) -> bool:
+        """The criterion :data:`CRITERION`: every input's difference within its tolerance."""
         return self.largest_share <= 1.0
 
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "fidelity": self.fidelity, "samples": self.samples,
                 "largest_input_difference": self.largest_input_difference, "largest_share": self.largest_share,
-                "agrees": self.agrees, "passed": self.passed}
+                "agrees": self.agrees, "criterion": CRITERION, "passed": self.passed}
 
 
 class _SideBySide:
