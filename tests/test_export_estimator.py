@@ -222,3 +222,25 @@ def test_cli_estimator_export_without_sensors_in_verify_is_refused(cli, tmp_path
     done = cli("verify", "fruit_fly", "lqr", "--controller-impl", "c", str(tmp_path / "pkg"), "--fidelity", "linear",
                "--scenario", "gust_side", "--no-margins")
     assert done.returncode == 2 and "holds an estimator" in done.stderr
+
+
+def test_mpc_on_the_estimate_exports_with_its_estimator(plants, tmp_path):
+    """MPC on the estimate (issue 16's second controller): the estimator composes with OSQP's generated
+    solver; the C equals Python within the MPC's own tolerance (10 eps_abs of the half range)."""
+    of = output_feedback(design(plants("fruit_fly"), "mpc"), load_sensors())
+    c = exported(of, tmp_path)
+    assert np.all(np.asarray(c.package["input_tolerance"]) >= RELATIVE_TOLERANCE["double"] * half_range(of))
+    scenarios = [s for s in load_scenarios() if s.name in ("gust_side", "step_x")]
+    out = sil_estimator.compare(of, c, scenarios, ("linear",))
+    assert all(d.agrees for d in out) and all(d.passed for d in out)
+
+
+@pytest.mark.parametrize("species", ["hawkmoth", "stalk_eyed_fly", "bumblebee"])
+def test_the_other_vehicles_c_equals_python(plants, species, tmp_path):
+    """Other sample times and estimator sizes (the hawkmoth's 4 ms latency is no whole beat: no delay line)."""
+    of = output_feedback(design(plants(species), "lqr"), load_sensors())
+    c = exported(of, tmp_path)
+    scenarios = [s for s in load_scenarios() if s.name in ("gust_side", "step_x", "turbulence")]
+    out = sil_estimator.compare(of, c, scenarios, ("linear",))
+    assert max(d.largest_share for d in out) <= 1.0
+    assert max(d.largest_input_difference for d in out) <= 1e-9 * half_range(of).min()
