@@ -37,7 +37,7 @@ from .scenarios import Scenario, load_scenarios
 from .signals import STATES
 
 __all__ = ["CController", "ImplementationDifference", "build_shared_library", "compare", "compile_objects",
-           "link_arguments", "load", "read_package", "side_by_side", "tolerance"]
+           "link_arguments", "load", "read_package", "SideBySide", "side_by_side", "tolerance"]
 
 #: the largest input difference [SI] of C from Python that counts as equal, per precision: the
 #: acceptance target 1e-9 in double; in single, 1e-5 x each input's half range (float32 carries
@@ -267,18 +267,23 @@ class ImplementationDifference:
                 "agrees": self.agrees, "criterion": CRITERION, "passed": self.passed}
 
 
-class _SideBySide:
-    """The C law in the loop, the Python law stepped on the same measured states beside it."""
+class SideBySide:
+    """The C law in the loop, the Python law stepped on the same measured states beside it
+    (:func:`side_by_side` runs it; :mod:`mavctl.sil_estimator` overrides :meth:`c_input`)."""
 
-    def __init__(self, python: Controller, c: CController):
+    def __init__(self, python: Any, c: Any):
         self.python, self.c = python, c
         self.inputs, self.dt, self.plant, self.name = c.inputs, c.dt, python.plant, c.name
         self.scale = tolerance(c)
         self.largest = self.share = 0.0
 
+    def c_input(self, x: np.ndarray, reference: np.ndarray | None, u_python: np.ndarray) -> np.ndarray:
+        """The C law's input for this sample (after the Python law's ``u_python``)."""
+        return self.c.step(x, reference)
+
     def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         u_python = np.asarray(self.python.step(x, reference), dtype=float)
-        u_c = self.c.step(x, reference)
+        u_c = self.c_input(x, reference, u_python)
         d = np.abs(u_c - u_python)
         self.largest = max(self.largest, float(d.max()))
         self.share = max(self.share, float((d / self.scale).max()))
@@ -302,7 +307,7 @@ def compare(controller: Controller, c_controller: CController, scenarios: Sequen
     if tuple(controller.inputs) != tuple(c_controller.inputs):
         raise ArgumentError(f"the C controller's inputs {c_controller.inputs} differ from the Python "
                             f"controller's {tuple(controller.inputs)}")
-    return side_by_side(_SideBySide(controller, c_controller), scenarios, fidelities, options)
+    return side_by_side(SideBySide(controller, c_controller), scenarios, fidelities, options)
 
 
 def side_by_side(law: Any, scenarios: Sequence[Scenario] | None, fidelities: Sequence[str],

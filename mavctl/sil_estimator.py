@@ -30,7 +30,7 @@ from .errors import ArgumentError, ExportError
 from .export_estimator import is_output_feedback
 from .scenarios import Scenario
 from .sensors import SensorSampler
-from .sil import CController, ImplementationDifference, read_package, side_by_side, tolerance
+from .sil import CController, ImplementationDifference, SideBySide, read_package, side_by_side
 from .signals import STATES
 from .sil import compare as compare_law
 from .sil import load as load_law
@@ -140,32 +140,13 @@ def load(directory: str | Path, controller: Any, seed: int = 0) -> CController |
     return CMeasuredController(c, controller, seed) if "estimator" in c.package else c
 
 
-class _Replay:
-    """The C in the loop; the Python OutputFeedback stepped beside it, its measurements replayed into the C."""
+class _Replay(SideBySide):
+    """The C in the loop; the Python OutputFeedback stepped beside it, its measurements (and the input its
+    filter predicts with) replayed into the C."""
 
-    def __init__(self, python: Any, c: CMeasuredController):
-        self.python, self.c = python, c
-        self.inputs, self.dt, self.plant, self.name = c.inputs, c.dt, python.plant, c.name
-        self.scale = tolerance(c.c)
-        self.largest = self.share = 0.0
-
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        u_python = np.asarray(self.python.step(x, reference), dtype=float)
+    def c_input(self, x: np.ndarray, reference: np.ndarray | None, u_python: np.ndarray) -> np.ndarray:
         y, available = self.python.measurements[-1]
-        u_c = self.c.step_measured(y, available, reference, predict_command=u_python)
-        d = np.abs(u_c - u_python)
-        self.largest = max(self.largest, float(d.max()))
-        self.share = max(self.share, float((d / self.scale).max()))
-        return u_c
-
-    def reset(self) -> None:
-        self.python.reset()
-        self.c.reset()
-        self.largest = self.share = 0.0
-
-    @property
-    def fallback_counts(self) -> dict[str, int]:
-        return self.c.fallback_counts
+        return self.c.step_measured(y, available, reference, predict_command=u_python)
 
 
 def compare(controller: Any, c_controller: CController | CMeasuredController,
