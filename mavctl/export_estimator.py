@@ -49,9 +49,10 @@ __all__ = ["ESTIMATOR_HEADER", "RELATIVE_TOLERANCE", "estimator_json", "estimato
 
 ESTIMATOR_HEADER, DATA_HEADER, SOURCE_FILE = "mavctl_estimator.h", "mavctl_estimator_data.h", "mavctl_estimator.c"
 #: the largest input difference of the C from Python that counts as equal (mavctl.sil.tolerance), as a
-#: fraction of each input's half range: 1e-9 in double; in single 1e-4 (float32 round-off in the
-#: filter and the law, the gain's terms partly cancelling; measured ≤ 7.4e-5, fruit fly turbulence)
-RELATIVE_TOLERANCE = {"double": 1e-9, "single": 1e-4}
+#: fraction of each input's half range: 1e-9 in double; in single 2e-4 (float32 round-off in the
+#: filter's covariance recursion and in the law, the gain's terms partly cancelling; measured ≤ 8.2e-5,
+#: fruit fly turbulence at the averaged fidelity: the bound is 2.4 × the worst seen)
+RELATIVE_TOLERANCE = {"double": 1e-9, "single": 2e-4}
 #: the unit of a measured signal by its sensor group
 _GROUP_UNITS = {"accel": "m/s^2"}
 

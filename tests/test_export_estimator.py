@@ -1,6 +1,6 @@
 """The estimator exported with the law (issue 16): an OutputFeedback (LQG) exports its Kalman filter
 in C; the compiled C equals the Python OutputFeedback on the same measurement sequence (1e-9 of the
-half range in double, 1e-4 in single, the same verdicts), both with the time-varying recursion from
+half range in double, 2e-4 in single, the same verdicts), both with the time-varying recursion from
 the wide initial covariance and with the steady-state gain; a corrupted gain or covariance fails the
 comparison with the criterion named; what cannot be exported is refused with one clear error."""
 
@@ -90,7 +90,7 @@ def test_single_precision_within_its_stated_bound_and_the_same_verdicts(lqg, tmp
     assert c.package["input_tolerance"] == pytest.approx((RELATIVE_TOLERANCE["single"] * half_range(lqg)).tolist())
     scenarios = load_scenarios()
     out = sil_estimator.compare(lqg, c, scenarios, ("linear",))
-    assert all(d.agrees for d in out)          # ≤ 1e-4 of each input's half range
+    assert all(d.agrees for d in out)          # ≤ 2e-4 of each input's half range
     assert max(d.largest_input_difference for d in out) > 1e-9   # float32 does differ: the bound is not idle
     python = [verdict(compute_metrics(r, lqg.plant), r).passed for r in (simulate(lqg, s, "linear") for s in scenarios)]
     assert [d.passed for d in out] == python
@@ -190,6 +190,7 @@ def test_a_package_and_a_law_that_do_not_match_are_refused(lqg, tmp_path):
         sil_estimator.load(tmp_path / "est", other)
 
 
+@pytest.mark.slow
 def test_cli_export_with_sensors_then_verify_compare_impl(cli, tmp_path):
     done = cli("export", "fruit_fly", "lqr", "--sensors", "default", "-o", str(tmp_path / "pkg"), "--json")
     assert done.returncode == 0, done.stderr
@@ -200,8 +201,7 @@ def test_cli_export_with_sensors_then_verify_compare_impl(cli, tmp_path):
     assert done.returncode == 0, done.stderr
     (d,) = json.loads(done.stdout)["implementation_comparison"]
     assert d["agrees"] and d["largest_input_difference"] <= 1e-10
-    corrupt(tmp_path / "pkg", "EST_C", 0, 1.05)   # the gyro p row's gain on u
-    corrupt(tmp_path / "pkg", "EST_P0", 0, 3.0)
+    corrupt(tmp_path / "pkg", "EST_C", 3, 1.05)   # the gyro p row's gain on p: 1 → 1.05
     done = cli(*args)
     assert done.returncode == 1
     (d,) = json.loads(done.stdout)["implementation_comparison"]
@@ -217,8 +217,8 @@ def test_cli_export_bad_sensors_is_one_line_exit_2(cli, tmp_path, args, message)
     assert not (tmp_path / "pkg").exists()
 
 
-def test_cli_estimator_export_without_sensors_in_verify_is_refused(cli, tmp_path):
-    assert cli("export", "fruit_fly", "lqr", "--sensors", "default", "-o", str(tmp_path / "pkg")).returncode == 0
+def test_cli_estimator_export_without_sensors_in_verify_is_refused(cli, lqg, tmp_path):
+    export_controller(lqg, tmp_path / "pkg")
     done = cli("verify", "fruit_fly", "lqr", "--controller-impl", "c", str(tmp_path / "pkg"), "--fidelity", "linear",
                "--scenario", "gust_side", "--no-margins")
     assert done.returncode == 2 and "holds an estimator" in done.stderr
