@@ -57,7 +57,8 @@ from .errors import ExportError
 from .export_c import (HASH_FILE, HASH_HEADER, HEADER_FILE, JSON_FILE, STRICT_CFLAGS, VENDOR_CFLAGS, CSources, c_array,
                        c_literal, defines_spec_hash, hash_header, hash_source, header_text, is_own_source, main_text,
                        makefile_text)
-from .export_estimator import estimator_json, estimator_sources, exportable_estimator, is_output_feedback
+from .export_estimator import (estimator_json, estimator_sources, exportable_estimator, is_output_feedback,
+                               measured_main_text)
 from .scales import state_scales
 from .signals import EXPORT_FORMATS, INPUT_UNITS, PRECISIONS, STATE_UNITS, STATES
 
@@ -283,7 +284,8 @@ def package_files(controller: Controller, fmt: str = "c", precision: str = "doub
                          "vendor_cflags": list(VENDOR_CFLAGS), "libraries": ["m"]}
         files.update(sources.files)
         files["Makefile"] = makefile_text(sources)
-        files["main.c"] = main_text(controller, precision)
+        files["main.c"] = measured_main_text(controller) if is_output_feedback(controller) else \
+            main_text(controller, precision)
     files[JSON_FILE] = dumps(data) + "\n"
     return files
 

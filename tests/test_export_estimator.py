@@ -244,3 +244,29 @@ def test_the_other_vehicles_c_equals_python(plants, species, tmp_path):
     out = sil_estimator.compare(of, c, scenarios, ("linear",))
     assert max(d.largest_share for d in out) <= 1.0
     assert max(d.largest_input_difference for d in out) <= 1e-9 * half_range(of).min()
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_builds_the_measured_example_and_it_prints_pythons_inputs(lqg, tmp_path):
+    """``make -C DIR`` (-Werror) builds main.c, which runs mavctl_step_measured three times on a rolled
+    hover as every sensor reports it; the Python OutputFeedback fed the same measurements gives the same."""
+    import subprocess
+
+    export_controller(lqg, tmp_path / "pkg")
+    subprocess.run(["make", "-s", "-C", str(tmp_path / "pkg")], check=True, capture_output=True)
+    printed = subprocess.run([str(tmp_path / "pkg" / "mavctl_example")], check=True, capture_output=True, text=True)
+    c_inputs = [[float(v) for v in line.split(":")[1].split()] for line in printed.stdout.splitlines()[:3]]
+    mm = lqg.kalman.measurement
+    y = np.array([0.1 if n.endswith("_phi_b") else 0.0 for n in mm.outputs])
+
+    class Constant:   # every row delivered, the same values each sample
+        def measure(self, x, u):
+            return y.copy(), np.ones(len(y), dtype=bool)
+
+        def reset(self):
+            pass
+    law = OutputFeedback(lqg.law, lqg.sensors, kalman=lqg.kalman)
+    law._sampler = Constant()
+    law.reset()
+    python = [law.step(np.zeros(12)) for _ in range(3)]
+    np.testing.assert_allclose(c_inputs, python, rtol=1e-8, atol=1e-15)
