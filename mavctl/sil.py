@@ -31,18 +31,22 @@ from .closed_loop import Run, SimulationOptions, simulate
 from .controllers.base import STATE_LIMIT, Controller
 from .errors import ArgumentError, ExportError
 from .export import JSON_FILE, STRICT_CFLAGS, VENDOR_CFLAGS, controller_hash, is_own_source
+from .export_estimator import is_output_feedback
 from .metrics import compute_metrics, verdict
 from .scenarios import Scenario, load_scenarios
 from .signals import STATES
 
 __all__ = ["CController", "ImplementationDifference", "build_shared_library", "compare", "compile_objects",
-           "link_arguments", "load", "read_package", "tolerance"]
+           "link_arguments", "load", "read_package", "SideBySide", "side_by_side", "tolerance"]
 
 #: the largest input difference [SI] of C from Python that counts as equal, per precision: the
 #: acceptance target 1e-9 in double; in single, 1e-5 x each input's half range (float32 carries
 #: about 7 digits, and the gain's terms partly cancel)
 DOUBLE_TOLERANCE = 1e-9
 SINGLE_RELATIVE_TOLERANCE = 1e-5
+
+#: the name of the SIL criterion: |u_C − u_Python| within the tolerance (:func:`tolerance`) on every input
+CRITERION = "implementation_tolerance"
 
 #: what a CController passes through from the Python controller it implements (the design)
 DESIGN_ATTRIBUTES = ("plant", "design", "K", "integral", "spec", "kind", "closed_loop_eigenvalues", "stable",
@@ -207,6 +211,11 @@ def load(directory: str | Path, controller: Controller | None = None) -> CContro
     """
     package = read_package(directory)
     if controller is not None:
+        if is_output_feedback(controller) != ("estimator" in package):
+            raise ExportError(f"export in {shown_text(directory)} " + (
+                "holds an estimator: run it on the sensors it was exported with (--sensors FILE)"
+                if "estimator" in package else "has no estimator: re-export with the sensors "
+                "(mavctl export … --sensors FILE) to run the law on the estimate in C"))
         expected = controller_hash(controller)
         if package.get("spec_hash") != expected:
             raise ExportError(f"export in {shown_text(directory)} was made from a different spec/vehicle (hash "
@@ -249,26 +258,32 @@ class ImplementationDifference:
 
     @property
     def agrees(self) -> bool:
+        """The criterion :data:`CRITERION`: every input's difference within its tolerance."""
         return self.largest_share <= 1.0
 
     def to_dict(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "fidelity": self.fidelity, "samples": self.samples,
                 "largest_input_difference": self.largest_input_difference, "largest_share": self.largest_share,
-                "agrees": self.agrees, "passed": self.passed}
+                "agrees": self.agrees, "criterion": CRITERION, "passed": self.passed}
 
 
-class _SideBySide:
-    """The C law in the loop, the Python law stepped on the same measured states beside it."""
+class SideBySide:
+    """The C law in the loop, the Python law stepped on the same measured states beside it
+    (:func:`side_by_side` runs it; :mod:`mavctl.sil_estimator` overrides :meth:`c_input`)."""
 
-    def __init__(self, python: Controller, c: CController):
+    def __init__(self, python: Any, c: Any):
         self.python, self.c = python, c
         self.inputs, self.dt, self.plant, self.name = c.inputs, c.dt, python.plant, c.name
         self.scale = tolerance(c)
         self.largest = self.share = 0.0
 
+    def c_input(self, x: np.ndarray, reference: np.ndarray | None, u_python: np.ndarray) -> np.ndarray:
+        """The C law's input for this sample (after the Python law's ``u_python``)."""
+        return self.c.step(x, reference)
+
     def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         u_python = np.asarray(self.python.step(x, reference), dtype=float)
-        u_c = self.c.step(x, reference)
+        u_c = self.c_input(x, reference, u_python)
         d = np.abs(u_c - u_python)
         self.largest = max(self.largest, float(d.max()))
         self.share = max(self.share, float((d / self.scale).max()))
@@ -292,13 +307,19 @@ def compare(controller: Controller, c_controller: CController, scenarios: Sequen
     if tuple(controller.inputs) != tuple(c_controller.inputs):
         raise ArgumentError(f"the C controller's inputs {c_controller.inputs} differ from the Python "
                             f"controller's {tuple(controller.inputs)}")
+    return side_by_side(SideBySide(controller, c_controller), scenarios, fidelities, options)
+
+
+def side_by_side(law: Any, scenarios: Sequence[Scenario] | None, fidelities: Sequence[str],
+                 options: SimulationOptions) -> list[ImplementationDifference]:
+    """Every scenario at every fidelity with ``law`` (a C law with its Python law beside it: ``plant``,
+    ``largest``, ``share``, ``reset``) in the loop: an :class:`ImplementationDifference` per run."""
     scenarios = load_scenarios() if scenarios is None else list(scenarios)
-    law = _SideBySide(controller, c_controller)
     out = []
     for scenario in scenarios:
         for fidelity in fidelities:
-            run: Run = simulate(law, scenario, fidelity, plant=controller.plant, options=options)
-            v = verdict(compute_metrics(run, controller.plant), run)
+            run: Run = simulate(law, scenario, fidelity, plant=law.plant, options=options)
+            v = verdict(compute_metrics(run, law.plant), run)
             out.append(ImplementationDifference(scenario.name, fidelity, run.samples, law.largest, law.share,
                                                 v.passed))
     return out
