@@ -65,7 +65,7 @@ def is_output_feedback(controller: Any) -> bool:
 def exportable_estimator(controller: OutputFeedback) -> tuple[Controller, KalmanDesign, np.ndarray | None]:
     """(the wrapped law, the Kalman design, the initial covariance or None) of an exportable output-feedback
     law; :class:`~mavctl.errors.ExportError` for an estimator or a wrapped law that cannot be exported."""
-    estimator = vars(controller).get("_estimator")
+    estimator = controller.filter
     if type(estimator) is not Estimator or not isinstance(controller.kalman, KalmanDesign):
         raise ExportError(f"controller {controller.name!r}: its estimator ({type(estimator).__name__}) cannot be "
                           "exported: only the linear Kalman filter (mavctl.estimator.Estimator) has a C export "

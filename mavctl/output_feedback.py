@@ -61,6 +61,12 @@ class OutputFeedback:
         self.estimates: list[np.ndarray] = []
         self._u = np.zeros(len(self.inputs))
 
+    @property
+    def filter(self) -> Estimator:
+        """The running filter (an :class:`~mavctl.estimator.Estimator`, or the
+        :class:`~mavctl.ekf.ExtendedKalman` with ``estimator="ekf"``)."""
+        return self._estimator
+
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_") or name in ("law", "kalman", "estimator", "sensors"):
             raise AttributeError(name)

@@ -270,3 +270,23 @@ def test_make_builds_the_measured_example_and_it_prints_pythons_inputs(lqg, tmp_
     law.reset()
     python = [law.step(np.zeros(12)) for _ in range(3)]
     np.testing.assert_allclose(c_inputs, python, rtol=1e-8, atol=1e-15)
+
+
+def test_the_bundled_lqg_spec_exports_its_estimator_and_matches_python(plants, tmp_path):
+    """``mavctl export PLANT lqg`` needs no --sensors: the spec's law runs on its estimate, so its Kalman
+    filter is exported with it, and the C equals Python on the step and the turbulence."""
+    law = design(plants("fruit_fly"), "lqg")
+    assert isinstance(law, OutputFeedback) and type(law.filter) is Estimator
+    c = exported(law, tmp_path, name="lqg")
+    assert c.package["estimator"] is not None
+    scenarios = [s for s in load_scenarios() if s.name in ("step_x", "turbulence")]
+    out = sil_estimator.compare(law, c, scenarios, ("linear",))
+    assert len(out) == 2 and all(d.agrees for d in out)
+    assert max(d.largest_input_difference for d in out) <= 1e-9 * half_range(law).min()
+
+
+def test_the_ekf_is_refused_by_name(lqg, tmp_path):
+    ekf = output_feedback(lqg.law, lqg.sensors, estimator="ekf")
+    with pytest.raises(ExportError, match="ExtendedKalman.*cannot be exported"):
+        export_controller(ekf, tmp_path / "ekf")
+    assert not (tmp_path / "ekf").exists()
