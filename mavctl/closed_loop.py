@@ -15,7 +15,10 @@ input delay and sensor noise are options.  States are perturbations from the hov
 trim (the trim state is zero: body aligned with the stroke plane, at rest).
 
 Any object with ``inputs`` (names), ``dt`` (sample time [s], or None for one wingbeat),
-``step(x, reference=None) -> u`` and ``reset()`` runs as a controller.
+``step(x, reference=None) -> u`` and ``reset()`` runs as a controller.  A law that also has
+``preview_samples`` = N > 0 (MPC, NMPC) is called ``step(x, reference, preview=…)`` with the
+reference at its next N samples, (N, 12) (the scenario's reference beyond the run's end
+included), so it can plan along a moving reference; every other law sees the current point.
 """
 
 from __future__ import annotations
@@ -132,7 +135,8 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
     ----------
     controller : a control law — ``inputs``, ``dt`` [s] (None: one wingbeat; else a whole
         number of wingbeats), ``step(x, reference)``, ``reset()``; reset before the run.
-        Optional ``name`` (default: its class name) and ``plant``.
+        Optional ``name`` (default: its class name), ``plant`` and ``preview_samples`` (see the
+        module docstring).
     scenario : Scenario
     fidelity : str — "linear", "averaged" or "resolved"
     plant : Plant, optional — the simulated plant (default: ``controller.plant``, the
@@ -151,7 +155,9 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
     wind = scenario.wind(v)
     x = np.full((K + 1, len(STATES)), np.nan)
     x_mean = np.full((K, len(STATES)), np.nan)
-    refs = np.array([scenario.reference(v, k) for k in range(K + 1)])
+    preview = int(getattr(controller, "preview_samples", 0) or 0)
+    ahead = np.array([scenario.reference(v, k) for k in range(K + 1 + preview * every)])
+    refs = ahead[:K + 1]
     u_cmd = np.full((K, m), np.nan)
     u_app = np.full((K, m), np.nan)
     sat = np.zeros(K, dtype=bool)
@@ -167,7 +173,11 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
         if k % every == 0:
             measured = x[k] + (options.sensor_noise * scales * rng.standard_normal(len(STATES))
                                if options.sensor_noise > 0 else 0.0)
-            held = np.asarray(controller.step(measured, refs[k]), dtype=float)
+            if preview > 0:
+                future = ahead[k + every * np.arange(1, preview + 1)]
+                held = np.asarray(controller.step(measured, refs[k], preview=future), dtype=float)
+            else:
+                held = np.asarray(controller.step(measured, refs[k]), dtype=float)
             samples += 1
         u_cmd[k] = held
         wanted = pending if options.input_delay else held

@@ -21,9 +21,11 @@ from .closed_loop import Run
 from .plant import Plant
 from .scales import noise_scales
 from .scenario_kinds import Criteria, position_error
+from .scenario_trajectory import TrajectoryScenario
 from .signals import STATE_INDEX
 
 _ATTITUDE = [STATE_INDEX["phi_b"], STATE_INDEX["theta_b"]]
+_POSITION = [STATE_INDEX["x"], STATE_INDEX["y"], STATE_INDEX["z"]]
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,12 @@ class Metrics:
     diverged : bool;  divergence : why and when it diverged (None if it did not)
     fallback_share : share of the controller's samples that fell back from its solver [-]
     fallbacks : those samples per fallback kind (empty for a linear law)
+    rms_tracking_error / peak_tracking_error : trajectories: RMS / largest ‖p − p_ref‖ at the beat
+        starts of the scored window (:meth:`TrajectoryScenario.tracking_window`) [m]; ``…_R`` ÷ R [R];
+        None for the other kinds
+    tracking_lag_beats / tracking_lag : trajectories: the time shift of the response behind the
+        reference that maximises their cross-correlation over the scored window (:func:`tracking_lag`)
+        [wingbeats] / [s]; None for the other kinds
     """
 
     peak_attitude: float
@@ -65,6 +73,12 @@ class Metrics:
     fallbacks: dict[str, int] = field(default_factory=dict)
     input_rate: float = math.nan
     final_position_error_R: float = math.nan
+    rms_tracking_error: float | None = None
+    rms_tracking_error_R: float | None = None
+    peak_tracking_error: float | None = None
+    peak_tracking_error_R: float | None = None
+    tracking_lag_beats: float | None = None
+    tracking_lag: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -79,7 +93,9 @@ METRIC_UNITS: dict[str, str] = {
     "peak_attitude": "rad", "peak_attitude_deg": "deg", "peak_position_deviation": "m",
     "settling_beats": "wingbeats", "settling_time": "s", "overshoot": "-", "peak_input": "-", "rms_input": "-",
     "peak_command": "-", "input_rate": "-", "saturation_fraction": "-", "final_error": "-",
-    "final_position_error": "m", "final_position_error_R": "R", "fallback_share": "-", "fallbacks": "samples"}
+    "final_position_error": "m", "final_position_error_R": "R", "fallback_share": "-", "fallbacks": "samples",
+    "rms_tracking_error": "m", "rms_tracking_error_R": "R", "peak_tracking_error": "m", "peak_tracking_error_R": "R",
+    "tracking_lag_beats": "wingbeats", "tracking_lag": "s"}
 
 
 @dataclass(frozen=True)
@@ -147,6 +163,41 @@ def rate_scale(plant: Plant) -> np.ndarray:
     return np.where(np.isfinite(per_beat), per_beat, 0.5 * (plant.limits.upper - plant.limits.lower))
 
 
+def tracking_lag(reference: np.ndarray, response: np.ndarray) -> float:
+    """The shift ℓ ≥ 0 [samples] of ``response`` (K, d) behind ``reference`` (K, d) that maximises
+    their cross-correlation c(ℓ) = mean_k Σ_axes (r_k − r̄)·(y_{k+ℓ} − ȳ) (means removed, shifts
+    0 … K/2), refined to a fraction of a sample by the parabola through the peak and its
+    neighbours.  For a periodic path this is the phase lag ÷ ω; 0 for a still reference."""
+    r = reference - reference.mean(axis=0)
+    y = response - response.mean(axis=0)
+    K = len(r)
+    shifts = np.arange(0, max(1, K // 2))
+    c = np.array([np.sum(r[:K - s] * y[s:]) / (K - s) for s in shifts])
+    if not np.any(c > 0):
+        return 0.0
+    i = int(np.argmax(c))
+    if 0 < i < len(c) - 1:
+        den = c[i - 1] - 2 * c[i] + c[i + 1]
+        return float(i + (0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0))
+    return float(i)
+
+
+def _tracking(run: Run, plant: Plant) -> dict[str, float | None]:
+    """The tracking metrics of a trajectory run (an empty dict for the other kinds)."""
+    if not isinstance(run.scenario, TrajectoryScenario):
+        return {}
+    R, window = plant.vehicle.wing_length, run.scenario.tracking_window()
+    x, ref = run.x[window], run.reference[window]
+    if run.diverged or not np.isfinite(x).all() or len(x) == 0:
+        return dict(rms_tracking_error=math.inf, rms_tracking_error_R=math.inf, peak_tracking_error=math.inf,
+                    peak_tracking_error_R=math.inf, tracking_lag_beats=None, tracking_lag=None)
+    err = position_error(x, ref)
+    rms, peak = float(np.sqrt(np.mean(err ** 2))), float(np.max(err))
+    lag = tracking_lag(ref[:, _POSITION], x[:, _POSITION])
+    return dict(rms_tracking_error=rms, rms_tracking_error_R=rms / R, peak_tracking_error=peak,
+                peak_tracking_error_R=peak / R, tracking_lag_beats=lag, tracking_lag=lag * plant.dt)
+
+
 def compute_metrics(run: Run, plant: Plant) -> Metrics:
     """The :class:`Metrics` of ``run`` on ``plant`` (its scales, limits and beat)."""
     sc = run.scenario
@@ -179,7 +230,8 @@ def compute_metrics(run: Run, plant: Plant) -> Metrics:
                    peak_input=peak_in, rms_input=rms_in, peak_command=peak_cmd, saturation_fraction=sat,
                    final_error=final, final_position_error=final_pos, diverged=run.diverged,
                    divergence=run.divergence, fallback_share=run.fallback_share, fallbacks=dict(run.fallbacks),
-                   input_rate=rate_in, final_position_error_R=final_pos / plant.vehicle.wing_length)
+                   input_rate=rate_in, final_position_error_R=final_pos / plant.vehicle.wing_length,
+                   **_tracking(run, plant))
 
 
 #: relative round-off below which a value counts as at, not beyond, its limit
@@ -227,6 +279,10 @@ def verdict(metrics: Metrics, run: Run) -> Verdict:
         fails += _above("max_final_position_error", m.final_position_error_R, c.max_final_position_error, "R",
                         "final position error",
                         "{:.3g} R".format)
+    fails += _above("max_rms_tracking_error", m.rms_tracking_error_R, c.max_rms_tracking_error, "R",
+                    "RMS tracking error", "{:.3g} R".format)
+    fails += _above("max_peak_tracking_error", m.peak_tracking_error_R, c.max_peak_tracking_error, "R",
+                    "peak tracking error", "{:.3g} R".format)
     fails += _above("max_peak_input", m.peak_input, c.max_peak_input, "-", "peak input ÷ limit")
     fails += _above("max_rms_input", m.rms_input, c.max_rms_input, "-", "RMS input ÷ limit")
     fails += _above("max_input_rate", m.input_rate, c.max_input_rate, "-", "input change per beat ÷ rate limit")

@@ -85,6 +85,8 @@ class Criteria:
         of the limit [-] (0: never saturate)
     max_fallback_share : float — largest share of the controller's samples in which an MPC or
         NMPC fell back from its solver's answer (:attr:`mavctl.closed_loop.Run.fallbacks`) [-]
+    max_rms_tracking_error : float | None — trajectories: RMS of ‖p − p_ref‖ over the scored window [R]
+    max_peak_tracking_error : float | None — trajectories: largest ‖p − p_ref‖ over the scored window [R]
     """
 
     attitude_limit: float = 30 * DEG
@@ -100,6 +102,8 @@ class Criteria:
     max_saturation_fraction: float = 0.1
     input_excess: float = 1.0
     max_fallback_share: float = 0.05
+    max_rms_tracking_error: float | None = 0.2
+    max_peak_tracking_error: float | None = 0.4
 
     def checked(self) -> dict[str, float]:
         """The limits of the criteria that are checked (not None), by key, in :data:`CRITERIA_UNITS`."""
@@ -111,7 +115,7 @@ CRITERIA_UNITS: dict[str, str] = {
     "attitude_limit": "rad", "overshoot_limit": "-", "settle_wingbeats": "wingbeats", "settle_seconds": "s",
     "settle_tolerance": "-", "max_final_error": "-", "max_final_position_error": "R", "max_peak_input": "-",
     "max_rms_input": "-", "max_input_rate": "-", "max_saturation_fraction": "-", "input_excess": "-",
-    "max_fallback_share": "-"}
+    "max_fallback_share": "-", "max_rms_tracking_error": "R", "max_peak_tracking_error": "R"}
 
 
 #: the criteria that need the run to settle: not checked for a kind that does not settle by

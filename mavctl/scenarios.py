@@ -21,15 +21,21 @@ from ._schema import (UNITS, Number, Quantity, String, Validator, identifier, in
                       shown)
 from . import _files
 from .errors import SpecFileError
-from .scenario_kinds import (KINDS, SCENARIO_KINDS, SETTLING_CRITERIA, Criteria, GustScenario, HeadingStepScenario,
+from . import scenario_kinds
+from .scenario_kinds import (SETTLING_CRITERIA, Criteria, GustScenario, HeadingStepScenario,
                              InitialScenario, ModeScenario, PositionStepScenario, Scaled, Scenario,
                              TurbulenceScenario, WindStepScenario, mode_perturbation)
+from .scenario_trajectory import TrajectoryScenario, parse_trajectory
 from .signals import STATES
 from .turbulence import TAU_RANGE, dryden_turbulence
 
 __all__ = ["KINDS", "SCENARIO_KINDS", "Criteria", "GustScenario", "HeadingStepScenario", "InitialScenario",
-           "ModeScenario", "PositionStepScenario", "Scaled", "Scenario", "TurbulenceScenario", "WindStepScenario",
+           "ModeScenario", "PositionStepScenario", "Scaled", "Scenario", "TrajectoryScenario", "TurbulenceScenario", "WindStepScenario",
            "dryden_turbulence", "load_scenarios", "mode_perturbation", "parse_scenarios"]
+
+#: every scenario kind by file ``kind``: those of :mod:`mavctl.scenario_kinds`, then the trajectory
+SCENARIO_KINDS: dict[str, type[Scenario]] = {**scenario_kinds.SCENARIO_KINDS, TrajectoryScenario.kind: TrajectoryScenario}
+KINDS: tuple[str, ...] = tuple(SCENARIO_KINDS)
 
 # -- files -------------------------------------------------------------------------------
 
@@ -51,6 +57,8 @@ _CRITERIA = {
                                       check=in_range(0.0, 1.0)),
     "input_excess": Number(required=False, default=_DEFAULT.input_excess, check=nonnegative),
     "max_fallback_share": Number(required=False, default=_DEFAULT.max_fallback_share, check=in_range(0.0, 1.0)),
+    "max_rms_tracking_error": Number(required=False, default=_DEFAULT.max_rms_tracking_error, check=positive),
+    "max_peak_tracking_error": Number(required=False, default=_DEFAULT.max_peak_tracking_error, check=positive),
 }
 
 _SCENARIO_KEYS = {
@@ -65,6 +73,7 @@ _SCENARIO_KEYS = {
     "duration_beats": Number(required=False, default=20.0, check=in_range(0.5, 100000)),
     "correlation_beats": Number(required=False, default=20.0, check=in_range(*TAU_RANGE)),
     "seed": Number(required=False, default=0, integer=True, check=in_range(0, 2**63 - 1)),
+    "score_from_beat": Number(required=False, default=None, integer=True, check=in_range(0, 100000)),
 }
 
 #: the kind of quantity of each state: a perturbation of it is given in that kind's units
@@ -124,7 +133,7 @@ def _parse_scaled(v: Validator, raw: Any, name: str, quantity: str) -> Scaled:
 
 
 _SCALED_KEYS = ("amplitude", "distance", "speed")
-_EXTRA_KEYS = (*_SCALED_KEYS, "direction", "criteria")
+_EXTRA_KEYS = (*_SCALED_KEYS, "direction", "criteria", "trajectory")
 
 
 def _table_with_extras(v: Validator, raw: dict, where: str) -> dict:
@@ -157,6 +166,7 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
         scaled = {k: raw.pop(k) for k in list(raw) if k in _SCALED_KEYS}
         direction = raw.pop("direction", None)
         crit_raw = raw.pop("criteria", {})
+        trajectory = raw.pop("trajectory", None)
         d = _table_with_extras(v, raw, where)
         where = f"scenario '{d['name']}'"
         if d["name"] in names:
@@ -172,12 +182,18 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
                 v.fail(f"{where}.direction", f"expected three finite numbers, not all zero (world x, y, z); got {direction!r}")
             direction = tuple(float(x) for x in direction)
         cls = SCENARIO_KINDS[d["kind"]]
-        values = {**d, **vals, "direction": direction}
+        if trajectory is not None and cls is not TrajectoryScenario:
+            v.fail(f"{where}.trajectory", f"only a 'trajectory' scenario takes a trajectory table, not a '{cls.kind}'")
+        path = parse_trajectory(v, trajectory, f"{where}.trajectory") if cls is TrajectoryScenario else None
+        values = {**d, **vals, "direction": direction, "path": path}
         for key in cls.needs:
             if values.get(key) is None:
                 v.fail(f"{where}.{key}", f"missing: a '{cls.kind}' scenario needs {', '.join(cls.needs)}")
         if "start_beat" in cls.takes and d["start_beat"] >= d["beats"]:
             v.fail(f"{where}.start_beat", f"{d['start_beat']} is not before the end of the run ({d['beats']} beats)")
+        if "score_from_beat" in cls.takes and (d["score_from_beat"] or 0) >= d["beats"]:
+            v.fail(f"{where}.score_from_beat", f"{d['score_from_beat']} is not before the end of the run "
+                                               f"({d['beats']} beats)")
         # a kind that does not settle (turbulence) is held to the settling criteria only where its own table asks
         criteria = Criteria(**{k: (None if k in SETTLING_CRITERIA and not cls.settles_by_default
                                    and k not in crit_raw else crit[k]) for k in _CRITERIA})

@@ -11,7 +11,8 @@ import control
 import numpy as np
 import osqp
 
-from ...errors import SpecFileError
+from ...errors import ArgumentError, SpecFileError
+from ...frames import to_heading_frame
 from ...plant import Plant
 from ...signals import STATES
 from ..base import INTEGRATED, Controller, Design, bryson_weights, design_matrices
@@ -23,6 +24,8 @@ from .qp import BOUNDED, CondensedQP, condensed_qp
 ACCEPTED: frozenset[int] = frozenset({int(osqp.SolverStatus.OSQP_SOLVED),
                                       int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)})
 _INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+_IX, _IY, _IPSI = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
 
 #: ``MPCStep.fallback`` values.
 _RELAXED, _SATURATED = "relaxed", "saturated LQR"
@@ -159,13 +162,21 @@ class MPCController(Controller):
 
     design : MPCDesign — qp, relaxed, settings are also attributes of the controller
     warm_start : bool — shifted warm starts (False: OSQP starts every solve from zero)
+    preview : bool — use the future reference over the horizon (True: :attr:`preview_samples` is
+        the horizon, so the closed loop passes ``step(…, preview=…)``; False: the current point only)
     last : MPCStep | None — what the last sample did; ``last_status`` its OSQP status
     solves, fallbacks, inaccurate : int — counters since :meth:`reset` (also in ``info``)
     """
 
     design: MPCDesign
     warm_start: bool = True
+    preview: bool = True
     design_type = MPCDesign
+
+    @property
+    def preview_samples(self) -> int:
+        """How many future reference samples :meth:`step` takes (the horizon N; 0 without preview)."""
+        return self.qp.horizon if self.preview else 0
 
     qp = property(lambda self: self.design.qp, doc="the condensed QP")
     relaxed = property(lambda self: self.design.relaxed, doc="the soft QP behind hard bounds (or None)")
@@ -212,13 +223,18 @@ class MPCController(Controller):
         self._last = None
         self.solves = self.fallbacks = self.inaccurate = 0
 
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None, *,
+             preview: np.ndarray | None = None) -> np.ndarray:
         """Input perturbations [SI] for state perturbation ``x`` (and reference state).
 
+        preview : (N', 12) — the reference at the next N' samples [SI] (the closed loop passes
+            :attr:`preview_samples` of them); the cost then tracks r_1 … r_N instead of holding
+            ``reference`` (fewer than N: the last is held; ignored when ``preview`` is off)
         One QP per call (two when hard attitude bounds fail); :attr:`last` says what happened.
         """
         e = self._augmented_error(x, reference, self._xi)
-        v, fallback, used, record = self._law(e, reference, self._v_prev, self._primary, self._backup)
+        future = self._future(x, reference, preview) if preview is not None and self.preview else None
+        v, fallback, used, record = self._law(e, reference, self._v_prev, self._primary, self._backup, future)
         if fallback != _SATURATED and used == _INACCURATE:
             self.inaccurate += 1
         if fallback is not None:
@@ -231,17 +247,49 @@ class MPCController(Controller):
         self._advance_integrators(e)
         return u
 
+    def _future(self, x: np.ndarray, reference: np.ndarray | None, preview: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(the stacked reference offsets D = (d_0 … d_{N-1}) of :func:`~.qp.preview_matrix`, the
+        reference attitudes r_1 … r_N of the bounded angles ÷ b) for the previewed references.
+
+        Positions are turned into the heading frame of the current ψ_b (as the error is), headings
+        unwrapped along the preview; d_k = A r_k − r_{k+1} with A the design model's plant block."""
+        qp = self.qp
+        N, nx = qp.horizon, qp.n_states
+        r0 = np.zeros(len(STATES)) if reference is None else self._checked("reference", reference)
+        ahead = np.asarray(preview, dtype=float)
+        if ahead.ndim != 2 or ahead.shape[1] != len(STATES) or len(ahead) == 0:
+            raise ArgumentError(f"controller {self.name!r}: preview must have shape (samples, {len(STATES)}), "
+                                f"got {ahead.shape}")
+        for row in ahead:
+            self._checked("preview reference", row)
+        ahead = ahead[np.minimum(np.arange(N), len(ahead) - 1)]
+        r = np.vstack([r0, ahead])
+        x = np.asarray(x, dtype=float)
+        r[:, _IX], r[:, _IY] = to_heading_frame(r[:, _IX], r[:, _IY], x[_IPSI])
+        r[:, _IPSI] = np.unwrap(r[:, _IPSI])
+        n = len(STATES)
+        d = np.zeros((N, nx))
+        d[:, :n] = r[:-1] @ qp.model_A[:n, :n].T - r[1:]
+        return d.ravel(), r[1:, list(qp.attitude_index)].ravel() / qp.attitude_bound
+
     def _law(self, e: np.ndarray, reference: np.ndarray | None, v_prev: np.ndarray, primary: _Solver,
-             backup: _Solver | None) -> tuple[np.ndarray, str | None, int, tuple]:
-        """One sample on the given solvers (they keep the warm start; nothing else changes).
+             backup: _Solver | None, future: tuple[np.ndarray, np.ndarray] | None = None
+             ) -> tuple[np.ndarray, str | None, int, tuple]:
+        """One sample on the given solvers (they keep the warm start; nothing else changes);
+        ``future``: :meth:`_future` of a preview, else the reference is held over the horizon.
 
         Returns (scaled input v, fallback, status of the solution used, (status, status value,
         iterations, solve time, fallback, solution, its QP))."""
         qp = self.qp
         m, nv = qp.n_inputs, qp.n_v
         g = qp.G @ e                         # (F ẽ₀, free attitude response / b, tail_e ẽ₀)
+        if future is not None:
+            g = g + qp.preview_G @ future[0]
         c = g[nv:qp.n_tail]
-        if reference is not None:
+        if future is not None:
+            c = c + future[1]
+        elif reference is not None:
             ref = np.asarray(reference, dtype=float)[list(qp.attitude_index)]
             c = c + np.tile(ref, qp.horizon) / qp.attitude_bound
         solver = primary

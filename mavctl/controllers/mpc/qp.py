@@ -47,6 +47,9 @@ class CondensedQP:
     primal_shift, primal_keep, dual_shift, dual_keep : ``z[primal_shift] * primal_keep`` is the
         solution one step on with the vacated last step zeroed, likewise for the duals (rows
         per step: m box, one per rate-limited input, 2 attitude)
+    model_A : (nx, nx) — the design model's A (the preview's reference offsets use its plant block)
+    preview_G : (N m + 2N + m, N nx) — what the stacked reference offsets D = (d_0 … d_{N-1}) add to
+        ``G @ ẽ₀`` (the predicted errors are Φ ẽ₀ + Γ U + Λ D, see :func:`preview_matrix`)
     """
 
     horizon: int
@@ -80,6 +83,8 @@ class CondensedQP:
     primal_keep: np.ndarray
     dual_shift: np.ndarray
     dual_keep: np.ndarray
+    model_A: np.ndarray
+    preview_G: np.ndarray
 
     @property
     def n_slack(self) -> int:
@@ -99,6 +104,23 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, horizon: int) -> tuple[np.
         for j in range(k + 1):        # u_j acts through A^{k-j} B
             Gam[k * nx:(k + 1) * nx, j * m:(j + 1) * m] = AB[k - j]
     return Phi, Gam
+
+
+def preview_matrix(A: np.ndarray, horizon: int) -> np.ndarray:
+    """Λ (N nx, N nx) with (ẽ_1 … ẽ_N) = Φ ẽ₀ + Γ U + Λ (d_0 … d_{N-1}): block (k, j) = A^{k−j} for j ≤ k.
+
+    d_k is what the reference adds to the error model ẽ_{k+1} = A ẽ_k + B u_k + d_k when it moves:
+    for x_{k+1} = A x_k + B u_k and ẽ_k = x_k − r_k, d_k = A r_k − r_{k+1} (0 for a reference at rest
+    at an equilibrium: a position or heading command)."""
+    nx = A.shape[0]
+    powers = [np.eye(nx)]
+    for _ in range(horizon - 1):
+        powers.append(A @ powers[-1])
+    Lam = np.zeros((horizon * nx, horizon * nx))
+    for k in range(horizon):
+        for j in range(k + 1):
+            Lam[k * nx:(k + 1) * nx, j * nx:(j + 1) * nx] = powers[k - j]
+    return Lam
 
 
 def _drop_roundoff(M: np.ndarray) -> np.ndarray:
@@ -174,6 +196,9 @@ def condensed_qp(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P: 
     dual_shift, dual_keep = _one_step_on([(0, nv, m), (nv, nv + n_rate_rows, len(rate_inputs)),
                                           (nv + n_rate_rows, nv + n_rate_rows + na, per_att)], Acon.shape[0])
     G = np.vstack([_drop_roundoff(F), Pa, tail[:, :nx]])
+    Lam = preview_matrix(A, N)
+    preview_G = np.vstack([D[:, None] * (Gam.T @ Qbar @ Lam), Lam[rows] / attitude_bound,
+                           -(K @ Lam[-nx:]) / scale[:, None]])
     return CondensedQP(horizon=N, n_states=nx, n_inputs=m, P=sp.csc_matrix(np.triu(Hs)),
                        A=sp.csc_matrix(Acon), lower=lower, upper=upper, G=G,
                        input_scale=scale, input_lower=lo, input_upper=hi, rate=rate, v_lower=lo / scale,
@@ -182,7 +207,8 @@ def condensed_qp(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P: 
                        tail_e=tail[:, :nx].copy(), tail_v=tail[:, nx:].copy(), attitude_index=tuple(attitude_index),
                        n_v=nv, n_variables=nv + ns, n_rows=Acon.shape[0],
                        attitude_rows=slice(nv + n_rate_rows, Acon.shape[0]), n_tail=nv + na,
-                       primal_shift=primal_shift, primal_keep=primal_keep, dual_shift=dual_shift, dual_keep=dual_keep)
+                       primal_shift=primal_shift, primal_keep=primal_keep, dual_shift=dual_shift, dual_keep=dual_keep,
+                       model_A=np.array(A, dtype=float), preview_G=preview_G)
 
 
 def _rate_rows(rate: np.ndarray, scale: np.ndarray, N: int) -> tuple[tuple[int, ...], np.ndarray, np.ndarray]:
