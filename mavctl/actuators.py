@@ -141,9 +141,10 @@ class WithActuators:
         self._passed = np.zeros(len(self.inputs))   # the command after the deadband
         self._out = np.zeros(len(self.inputs))
 
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        """The actuators' outputs [SI] for the wrapped law's command at ``x`` (and reference)."""
-        command = np.asarray(self.law.step(x, reference), dtype=float)
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None, **preview) -> np.ndarray:
+        """The actuators' outputs [SI] for the wrapped law's command at ``x`` (and reference; ``preview``:
+        the future reference, passed on to a law that takes it, :mod:`mavctl.closed_loop`)."""
+        command = np.asarray(self.law.step(x, reference, **preview), dtype=float)
         out = command.copy()
         for j, (a, phi, gamma) in self._models.items():
             if abs(command[j] - self._passed[j]) > a.deadband:

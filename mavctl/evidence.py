@@ -147,9 +147,9 @@ class _Timed:
     def __getattr__(self, name: str) -> Any:
         return getattr(self._law, name)
 
-    def step(self, x, reference=None):
+    def step(self, x, reference=None, **preview):
         t0 = time.perf_counter_ns()
-        u = self._law.step(x, reference)
+        u = self._law.step(x, reference, **preview)     # preview: as the closed loop passes it
         self.times.append(time.perf_counter_ns() - t0)
         return u
 

@@ -164,22 +164,24 @@ def rate_scale(plant: Plant) -> np.ndarray:
 
 
 def tracking_lag(reference: np.ndarray, response: np.ndarray) -> float:
-    """The shift ℓ ≥ 0 [samples] of ``response`` (K, d) behind ``reference`` (K, d) that maximises
-    their cross-correlation c(ℓ) = mean_k Σ_axes (r_k − r̄)·(y_{k+ℓ} − ȳ) (means removed, shifts
-    0 … K/2), refined to a fraction of a sample by the parabola through the peak and its
-    neighbours.  For a periodic path this is the phase lag ÷ ω; 0 for a still reference."""
+    """The shift ℓ [samples] of ``response`` (K, d) behind ``reference`` (K, d) that maximises their
+    cross-correlation c(ℓ) = mean_k Σ_axes (r_k − r̄)·(y_{k+ℓ} − ȳ) (means removed, shifts −K/2 … K/2;
+    negative: the response leads), refined to a fraction of a sample by the parabola through the
+    peak and its neighbours.  For a periodic path this is the phase lag ÷ ω; 0 for a still reference."""
     r = reference - reference.mean(axis=0)
     y = response - response.mean(axis=0)
     K = len(r)
-    shifts = np.arange(0, max(1, K // 2))
-    c = np.array([np.sum(r[:K - s] * y[s:]) / (K - s) for s in shifts])
+    shifts = np.arange(-(K // 2), K // 2 + 1) if K > 1 else np.zeros(1, dtype=int)
+    c = np.array([np.sum(r[:K - s] * y[s:]) / (K - s) if s >= 0 else np.sum(r[-s:] * y[:K + s]) / (K + s)
+                  for s in shifts])
     if not np.any(c > 0):
         return 0.0
     i = int(np.argmax(c))
+    lag = float(shifts[i])
     if 0 < i < len(c) - 1:
         den = c[i - 1] - 2 * c[i] + c[i + 1]
-        return float(i + (0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0))
-    return float(i)
+        lag += 0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0
+    return lag
 
 
 def _tracking(run: Run, plant: Plant) -> dict[str, float | None]:

@@ -58,12 +58,13 @@ class OutputFeedback:
         self.measurements = []
         self._u = np.zeros(len(self.inputs))
 
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        """The wrapped law's input for the estimate of the true state ``x`` [SI] from this sample's measurements."""
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None, **preview) -> np.ndarray:
+        """The wrapped law's input for the estimate of the true state ``x`` [SI] from this sample's measurements
+        (``preview``: the future reference, passed on to a law that takes it, :mod:`mavctl.closed_loop`)."""
         y, available = self._sampler.measure(x, self._u)
         self.measurements.append((y, available))
         estimate = self._estimator.update(y, available)
-        u = np.asarray(self.law.step(estimate, reference), dtype=float)
+        u = np.asarray(self.law.step(estimate, reference, **preview), dtype=float)
         self._u = self._applied(u)
         self._estimator.predict(self._u)
         return u

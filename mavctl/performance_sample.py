@@ -114,8 +114,13 @@ class Retimed:
         self._law, self.inputs, self.name = controller, controller.inputs, controller.name
         self.dt = None if controller.dt is None else controller.sample_wingbeats * plant.dt
 
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        return self._law.step(x, reference)
+    @property
+    def preview_samples(self) -> int:
+        """The wrapped law's (see :mod:`mavctl.closed_loop`)."""
+        return int(getattr(self._law, "preview_samples", 0) or 0)
+
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None, **preview) -> np.ndarray:
+        return self._law.step(x, reference, **preview)
 
     def reset(self) -> None:
         self._law.reset()

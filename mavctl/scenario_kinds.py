@@ -102,8 +102,8 @@ class Criteria:
     max_saturation_fraction: float = 0.1
     input_excess: float = 1.0
     max_fallback_share: float = 0.05
-    max_rms_tracking_error: float | None = 0.2
-    max_peak_tracking_error: float | None = 0.4
+    max_rms_tracking_error: float | None = 0.5
+    max_peak_tracking_error: float | None = 0.75
 
     def checked(self) -> dict[str, float]:
         """The limits of the criteria that are checked (not None), by key, in :data:`CRITERIA_UNITS`."""

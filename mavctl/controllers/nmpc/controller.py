@@ -12,7 +12,7 @@ import casadi as ca
 import control
 import numpy as np
 
-from ...errors import SpecFileError
+from ...errors import ArgumentError, SpecFileError
 from ...plant import Plant
 from ...signals import STATES
 from ..base import INTEGRATED, Controller, Design, augment_with_integrators, bryson_weights
@@ -33,7 +33,8 @@ class NMPCDesign(Design):
     A, B : the linearized prediction model (with the integrators) K was designed on; for the
         default quadratic wrench model the ZOH plant of :meth:`Controller.design_model` to round-off
     Q, R, P : stage, input and terminal weights (SI, augmented with the integrators)
-    ocp : OCP — the optimal-control problem and its solver
+    ocp : OCP — the optimal-control problem and its solver (one reference held over the horizon)
+    preview_ocp : OCP | None — the same with a reference per stage (``step(…, preview=…)``)
     options : NMPCOptions — the spec's ``[nmpc]``
     riccati_residual : float — of the LQR [-]
     """
@@ -47,6 +48,7 @@ class NMPCDesign(Design):
     ocp: OCP
     options: NMPCOptions
     riccati_residual: float
+    preview_ocp: OCP | None = None
 
     @property
     def horizon(self) -> int:
@@ -80,13 +82,21 @@ class NMPCController(Controller):
 
     design : NMPCDesign — prediction, Q, R, P, horizon are also attributes of the controller
     warm_start : bool — shift the previous solution (False: cold start every sample)
+    preview : bool — use the future reference over the horizon (True: :attr:`preview_samples` is
+        the horizon; False: the current point only)
     solves, fallbacks : int; last_status : str | None; last_iterations : int | None;
     last_solve_time : float [s] — since :meth:`reset` (also in ``info``)
     """
 
     design: NMPCDesign
     warm_start: bool = True
+    preview: bool = True
     design_type = NMPCDesign
+
+    @property
+    def preview_samples(self) -> int:
+        """How many future reference samples :meth:`step` takes (the horizon N; 0 without preview)."""
+        return self.horizon if self.preview and self.design.preview_ocp is not None else 0
 
     prediction = property(lambda self: self.design.prediction, doc="the prediction model")
     Q = property(lambda self: self.design.Q, doc="stage weight (SI, with the integrators)")
@@ -112,25 +122,43 @@ class NMPCController(Controller):
     def previous_input(self) -> np.ndarray:
         return self._u_prev.copy()
 
-    def _parameters(self, x: np.ndarray, reference: np.ndarray | None, xi: np.ndarray, u_prev: np.ndarray):
-        """(error ẽ, the OCP's parameter vector p as a DM) at state ``x`` with integrators ``xi``."""
+    def _parameters(self, x: np.ndarray, reference: np.ndarray | None, xi: np.ndarray, u_prev: np.ndarray,
+                    preview: np.ndarray | None = None):
+        """(error ẽ, the OCP's parameter vector p as a DM) at state ``x`` with integrators ``xi``;
+        with ``preview`` (N', 12) the per-stage references of :attr:`NMPCDesign.preview_ocp`."""
         e = self._augmented_error(x, reference, xi)   # refuses a non-finite or huge state
         x = np.asarray(x, dtype=float)
         ref = np.zeros(N_STATES) if reference is None else np.array(reference, dtype=float)
         ref[_IPSI] = x[_IPSI] - e[_IPSI]      # the reference heading nearest the current one (wrapped error)
         ocp = self.design.ocp
+        refs = ref[None, :]
+        if preview is not None:
+            ahead = np.asarray(preview, dtype=float)
+            if ahead.ndim != 2 or ahead.shape[1] != N_STATES or len(ahead) == 0:
+                raise ArgumentError(f"controller {self.name!r}: preview must have shape (samples, {N_STATES}), "
+                                    f"got {ahead.shape}")
+            for row in ahead:
+                self._checked("preview reference", row)
+            refs = np.vstack([ref, ahead[np.minimum(np.arange(self.horizon), len(ahead) - 1)]])
+            refs[:, _IPSI] = ref[_IPSI] + np.unwrap(refs[:, _IPSI]) - np.unwrap(refs[:, _IPSI])[0]
         xa = np.concatenate([x] + ([xi] if self.integral else []) + ([u_prev] if ocp.rate_limits else []))
         # only p is converted to a DM: the warm start stays a DM from one solve to the next
-        return e, ca.DM(np.concatenate([xa / ocp.x_scale, ref / ocp.x_scale[:N_STATES]]).tolist())
+        return e, ca.DM(np.concatenate([xa / ocp.x_scale, (refs / ocp.x_scale[:N_STATES]).ravel()]).tolist())
 
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        """Input perturbations [SI] for state perturbation ``x`` (and reference state): one NLP solve."""
-        e, p = self._parameters(x, reference, self._xi, self._u_prev)
-        ocp = self.design.ocp
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None, *,
+             preview: np.ndarray | None = None) -> np.ndarray:
+        """Input perturbations [SI] for state perturbation ``x`` (and reference state): one NLP solve.
+
+        preview : (N', 12) — the reference at the next N' samples [SI] (the closed loop passes
+            :attr:`preview_samples`); stage k then tracks r_k (fewer than N: the last is held;
+            ignored when ``preview`` is off)."""
+        use = preview is not None and self.preview_samples > 0
+        e, p = self._parameters(x, reference, self._xi, self._u_prev, preview if use else None)
+        ocp = self.design.preview_ocp if use else self.design.ocp
         warm = self._w is not None and self.warm_start
         start = (self._w, self._lam_x, self._lam_g) if warm else None
         t0 = time.perf_counter()
-        s = self._solve(p, e, start, self._u_prev)
+        s = self._solve(p, e, start, self._u_prev, ocp)
         self.last_solve_time = time.perf_counter() - t0
         if s.iterations is not None:
             self.last_iterations = s.iterations
@@ -146,10 +174,11 @@ class NMPCController(Controller):
         self._advance_integrators(e, s.u)
         return s.u
 
-    def _solve(self, p, e: np.ndarray, start: tuple | None, u_prev: np.ndarray) -> _Solve:
-        """One NLP solve from ``start`` (w, λ_x, λ_g; None: the cold start); no state changes.
-        A failed solve gives the LQR law; the input is clipped to the input (and rate) limits."""
-        ocp = self.design.ocp
+    def _solve(self, p, e: np.ndarray, start: tuple | None, u_prev: np.ndarray, ocp: OCP | None = None) -> _Solve:
+        """One NLP solve of ``ocp`` (default: the design's, without preview) from ``start`` (w, λ_x, λ_g;
+        None: the cold start); no state changes.  A failed solve gives the LQR law; the input is
+        clipped to the input (and rate) limits.  Both OCPs have the same variables: warm starts carry over."""
+        ocp = self.design.ocp if ocp is None else ocp
         if start is None:
             start = (ocp.cold_start(p), ca.DM.zeros(ocp.n_w), ca.DM.zeros(ocp.n_g))
         status, ok, iterations, sol, u = "exception", False, None, None, None
@@ -223,7 +252,9 @@ def design_nmpc(plant: Plant, spec: ControllerSpec, *, warm_start: bool = True) 
     Q, R = bryson_weights(plant, spec)
     lq = lqr_gain(A, B, Q, R, dt)
     ocp = build_ocp(plant, spec.nmpc, pm, Q, R, lq.S, lq.K, spec.path)
+    preview_ocp = build_ocp(plant, spec.nmpc, pm, Q, R, lq.S, lq.K, spec.path, preview=True)
     design = NMPCDesign(name=spec.name, kind="nmpc", plant=plant, spec=spec, dt=dt, K=lq.K,
                         closed_loop_eigenvalues=lq.eigenvalues, integral=integral, prediction=pm, A=A, B=B,
-                        Q=Q, R=R, P=lq.S, ocp=ocp, options=spec.nmpc, riccati_residual=lq.riccati_residual())
+                        Q=Q, R=R, P=lq.S, ocp=ocp, options=spec.nmpc, riccati_residual=lq.riccati_residual(),
+                        preview_ocp=preview_ocp)
     return NMPCController(design, warm_start=warm_start)

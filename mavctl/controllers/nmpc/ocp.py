@@ -43,6 +43,7 @@ class OCP:
     shift : (w, lam_x, lam_g, p) -> the same, one sample on, the LQR input appended
     n_w, n_g : numbers of variables and constraints;  rate_limits : previous input carried
     jit : compiled;  jit_error : why compiling failed (None: it did not, or was not asked for)
+    references : how many reference states p carries: 1 (held over the horizon) or N + 1 (preview)
     """
 
     solver: ca.Function
@@ -61,6 +62,7 @@ class OCP:
     rate_limits: bool
     jit: bool
     jit_error: str | None = None
+    references: int = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,8 +172,9 @@ class _Transcription:
         self.n_g += expr.numel()
 
 
-def _transcribe(sc: _Scaled, Fs: ca.Function, x0, ref, ref_aug, psi0) -> _Transcription:
-    """Stage-wise variables [u₀, x₁, u₁ ε₁, …, x_N] and constraints [gap₀, path₀, gap₁, …]."""
+def _transcribe(sc: _Scaled, Fs: ca.Function, x0, refs, refs_aug, psi0) -> _Transcription:
+    """Stage-wise variables [u₀, x₁, u₁ ε₁, …, x_N] and constraints [gap₀, path₀, gap₁, …];
+    ``refs[k]`` (``refs_aug[k]``: with the integrators' zeros) the reference of stage k = 0 … N."""
     N, nx, att, bs = sc.N, sc.nx, sc.att, sc.bs
     t = _Transcription([], [], [], [], [], [], {}, {}, {}, {})
     X = {0: x0}
@@ -185,7 +188,7 @@ def _transcribe(sc: _Scaled, Fs: ca.Function, x0, ref, ref_aug, psi0) -> _Transc
             S = ca.SX.sym(f"eps{k}", len(att))
             t.idx_s[k] = t.add(S, [-np.inf] * len(att), [np.inf] * len(att))
         # gap-closing constraint x_{k+1} − F(x_k, u_k) = 0 (fatrop wants this sign)
-        t.add_g(X[k + 1] - Fs(X[k], U, ref), [0.0] * nx, [0.0] * nx, ("gap", k))
+        t.add_g(X[k + 1] - Fs(X[k], U, refs[k]), [0.0] * nx, [0.0] * nx, ("gap", k))
         rows, lo, hi = [], [], []
         if k > 0:
             rows.append(ca.vertcat(*[X[k][a] for a in att]) - bs * S)
@@ -198,11 +201,11 @@ def _transcribe(sc: _Scaled, Fs: ca.Function, x0, ref, ref_aug, psi0) -> _Transc
         if rows:
             t.add_g(ca.vertcat(*rows), lo, hi, ("path", k))
         if k > 0:
-            e = _scaled_error(sc, X[k], ref_aug, psi0)
+            e = _scaled_error(sc, X[k], refs_aug[k], psi0)
             t.f += ca.bilin(ca.DM(sc.Qs), e, e) + sc.rho * ca.sumsqr(S)
         t.f += ca.bilin(ca.DM(sc.Rs), U, U)
     t.idx_x[N] = t.add(X[N], [-np.inf] * nx, [np.inf] * nx)
-    eN = _scaled_error(sc, X[N], ref_aug, psi0)
+    eN = _scaled_error(sc, X[N], refs_aug[N], psi0)
     t.f += ca.bilin(ca.DM(sc.Ps), eN, eN)
     return t
 
@@ -314,7 +317,7 @@ def _lqr_input(sc: _Scaled, x, ref_aug):
     return u
 
 
-def _warm_start_functions(sc: _Scaled, t: _Transcription, Fs, p, x0, ref, ref_aug) -> tuple[ca.Function, ca.Function]:
+def _warm_start_functions(sc: _Scaled, t: _Transcription, Fs, p, x0, refs, refs_aug) -> tuple[ca.Function, ca.Function]:
     """(cold start: the LQR closed loop of the prediction model, inputs clipped to the bounds;
     shift: stage k <- stage k+1, the last input the LQR input of the predicted terminal state
     and the terminal state its successor, the last duals repeated)."""
@@ -322,13 +325,13 @@ def _warm_start_functions(sc: _Scaled, t: _Transcription, Fs, p, x0, ref, ref_au
     wg = ca.SX.zeros(t.n_w)
     xk = x0
     for k in range(N):
-        uk = _lqr_input(sc, xk, ref_aug)
+        uk = _lqr_input(sc, xk, refs_aug[k])
         wg[t.idx_u[k]] = uk
         if k > 0:
             wg[t.idx_x[k]] = xk
             angles = ca.vertcat(*[xk[a] for a in att])
             wg[t.idx_s[k]] = (angles - ca.fmin(ca.fmax(angles, -bs), bs)) / bs
-        xk = Fs(xk, uk, ref)
+        xk = Fs(xk, uk, refs[k])
     wg[t.idx_x[N]] = xk
     cold = ca.Function("cold_start", [p], [wg])
     shift, gshift = _shift_maps(sc, t)
@@ -337,9 +340,9 @@ def _warm_start_functions(sc: _Scaled, t: _Transcription, Fs, p, x0, ref, ref_au
     lgs = ca.SX.sym("lam_g", t.n_g)
     wn = ca.vertcat(*[ws[int(i)] for i in shift])
     xN = ws[t.idx_x[N]]
-    uN = _lqr_input(sc, xN, ref_aug)
+    uN = _lqr_input(sc, xN, refs_aug[N])
     wn[t.idx_u[N - 1]] = uN
-    wn[t.idx_x[N]] = Fs(xN, uN, ref)
+    wn[t.idx_x[N]] = Fs(xN, uN, refs[N])
     lxn = ca.vertcat(*[lxs[int(i)] for i in shift])
     lgn = ca.vertcat(*[lgs[int(i)] for i in gshift])
     shifter = ca.Function("shift", [ws, lxs, lgs, p], [wn, lxn, lgn], ["w", "lam_x", "lam_g", "p"],
@@ -358,21 +361,27 @@ def check_solver(opts: NMPCOptions, path: str | None) -> None:
 
 
 def build_ocp(plant: Plant, opts: NMPCOptions, pm: PredictionModel, Q: np.ndarray, R: np.ndarray,
-              P: np.ndarray, K: np.ndarray, path: str | None = None) -> OCP:
+              P: np.ndarray, K: np.ndarray, path: str | None = None, preview: bool = False) -> OCP:
     """The OCP (see :mod:`mavctl.controllers.nmpc`) for weights Q, R, terminal P and LQR gain K (SI,
-    with the integrators when Q is 15 × 15); ``path`` names the spec in errors."""
+    with the integrators when Q is 15 × 15); ``path`` names the spec in errors.
+
+    preview : False — p = [x̃₀, r̃], one reference held over the horizon (the layout the C export
+        fills); True — p = [x̃₀, r̃₀, r̃₁, …, r̃_N], a reference per stage (:attr:`OCP.references`)."""
     check_solver(opts, path)
     sc = _scaled(plant, opts, pm, Q, R, P, K)
     Fs = _scaled_step(sc, pm)
-    p = ca.SX.sym("p", sc.nx + N_STATES)         # [x̃₀ (with ξ̃₀ and the previous input), r̃]
-    x0, ref = p[:sc.nx], p[sc.nx:]
-    ref_aug = ca.vertcat(ref, ca.DM.zeros(sc.n_int))
-    t = _transcribe(sc, Fs, x0, ref, ref_aug, x0[_IPSI] * sc.sx[_IPSI])
+    n_refs = sc.N + 1 if preview else 1
+    p = ca.SX.sym("p", sc.nx + N_STATES * n_refs)   # [x̃₀ (with ξ̃₀ and the previous input), r̃ (per stage)]
+    x0 = p[:sc.nx]
+    refs = [p[sc.nx + N_STATES * min(k, n_refs - 1):sc.nx + N_STATES * (min(k, n_refs - 1) + 1)]
+            for k in range(sc.N + 1)]
+    refs_aug = [ca.vertcat(r, ca.DM.zeros(sc.n_int)) for r in refs]
+    t = _transcribe(sc, Fs, x0, refs, refs_aug, x0[_IPSI] * sc.sx[_IPSI])
     wv = ca.vertcat(*t.w)
     gv = ca.vertcat(*t.g)
     nlp = {"x": wv, "p": p, "f": t.f, "g": gv}
     solver, jit, jit_error = _nlp_solver(opts, nlp, _solver_options(sc, opts, t, wv, p))
-    cold, shifter = _warm_start_functions(sc, t, Fs, p, x0, ref, ref_aug)
+    cold, shifter = _warm_start_functions(sc, t, Fs, p, x0, refs, refs_aug)
     return OCP(solver=solver, solver_name=opts.solver, lbx=ca.DM(t.lbx), ubx=ca.DM(t.ubx), lbg=ca.DM(t.lbg),
                ubg=ca.DM(t.ubg), x_scale=sc.sx, u_scale=sc.su, u0=t.idx_u[0], cold_start=cold, shift=shifter,
-               n_w=t.n_w, n_g=t.n_g, rate_limits=bool(sc.n_rate), jit=jit, jit_error=jit_error)
+               n_w=t.n_w, n_g=t.n_g, rate_limits=bool(sc.n_rate), jit=jit, jit_error=jit_error, references=n_refs)
