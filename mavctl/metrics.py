@@ -167,7 +167,9 @@ def tracking_lag(reference: np.ndarray, response: np.ndarray) -> float:
     """The shift ℓ [samples] of ``response`` (K, d) behind ``reference`` (K, d) that maximises their
     cross-correlation c(ℓ) = mean_k Σ_axes (r_k − r̄)·(y_{k+ℓ} − ȳ) (means removed, shifts −K/2 … K/2;
     negative: the response leads), refined to a fraction of a sample by the parabola through the
-    peak and its neighbours.  For a periodic path this is the phase lag ÷ ω; 0 for a still reference."""
+    peak and its neighbours.  Of the local maxima of c at least half its largest value, the one
+    nearest ℓ = 0 is taken (a periodic path correlates again one period on): for a periodic path
+    this is the phase lag ÷ ω; 0 for a still reference."""
     r = reference - reference.mean(axis=0)
     y = response - response.mean(axis=0)
     K = len(r)
@@ -176,7 +178,9 @@ def tracking_lag(reference: np.ndarray, response: np.ndarray) -> float:
                   for s in shifts])
     if not np.any(c > 0):
         return 0.0
-    i = int(np.argmax(c))
+    padded = np.concatenate([[-np.inf], c, [-np.inf]])
+    peaks = np.nonzero((c >= padded[:-2]) & (c >= padded[2:]) & (c >= 0.5 * c.max()))[0]
+    i = int(peaks[np.argmin(np.abs(shifts[peaks]))])
     lag = float(shifts[i])
     if 0 < i < len(c) - 1:
         den = c[i - 1] - 2 * c[i] + c[i + 1]
