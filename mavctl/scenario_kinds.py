@@ -20,11 +20,13 @@ undisturbed hover.  Kinds (the ``kind`` key of a scenario file):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from ._schema import Validator, shown
 from .errors import ArgumentError
 from .linear import submatrix
 from .modes import modal_analysis
@@ -42,6 +44,20 @@ _POSITION = [STATE_INDEX["x"], STATE_INDEX["y"], STATE_INDEX["z"]]
 def position_error(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """(K,) distance of the position in states ``x`` (K, 12) from that of ``reference`` [m]."""
     return np.linalg.norm(x[:, _POSITION] - reference[:, _POSITION], axis=1)
+
+
+def value_and_unit(v: Validator, raw: Any, name: str, allowed: dict[str, Any], what: str) -> tuple[int | float, str]:
+    """(value as written, unit) of a scenario file's ``{ value, unit }``: a finite number and a unit
+    in ``allowed`` (``what`` names the kind of quantity in the message), else one line."""
+    if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
+        v.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} with unit one of {', '.join(allowed)}; "
+                     f"got {shown(raw)}")
+    value, unit = raw["value"], raw["unit"]
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        v.fail(name, f"value: expected a finite number, got {shown(value)}")
+    if unit not in allowed:
+        v.fail(name, f"unit {shown(unit)} is not allowed here: {what} (allowed: {', '.join(allowed)})")
+    return value, unit
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ import numpy as np
 
 from ._schema import UNITS, NumberList, String, Validator, positive
 from .errors import ArgumentError
-from .scenario_kinds import _Disturbance
+from .scenario_kinds import _Disturbance, value_and_unit
 from .scales import DEG
 from .signals import STATE_INDEX, STATES
 from .vehicle import Vehicle
@@ -98,6 +98,11 @@ class TrajectoryPath:
         """(3,) the start point [R]."""
         return self.sample(vehicle, 0.0)[0]
 
+    @property
+    def relative(self) -> bool:
+        """Whether every length is in R and every time in beats (the path is the same for every vehicle)."""
+        raise NotImplementedError
+
 
 @dataclass(frozen=True)
 class Circle(TrajectoryPath):
@@ -120,6 +125,10 @@ class Circle(TrajectoryPath):
     def peak_speed(self, vehicle):
         return abs(self.radius.in_r(vehicle)) * 2 * math.pi / self.period.beats(vehicle)
 
+    @property
+    def relative(self):
+        return self.radius.unit == "R" and self.period.unit == "beats"
+
 
 @dataclass(frozen=True)
 class FigureEight(TrajectoryPath):
@@ -137,6 +146,10 @@ class FigureEight(TrajectoryPath):
 
     def peak_speed(self, vehicle):
         return abs(self.size.in_r(vehicle)) * 2 * math.pi / self.period.beats(vehicle) * math.sqrt(2)
+
+    @property
+    def relative(self):
+        return self.size.unit == "R" and self.period.unit == "beats"
 
 
 def min_jerk(sigma: float) -> tuple[float, float]:
@@ -178,6 +191,10 @@ class Waypoints(TrajectoryPath):
         t, p, _ = self._table(vehicle)
         factor = 1.0 if self.interpolation == "linear" else 1.875     # peak of ds/dσ of the min-jerk profile
         return float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t) * factor))
+
+    @property
+    def relative(self):
+        return all(t.unit == "beats" for t in self.times) and all(c.unit == "R" for p in self.points for c in p)
 
 
 #: the path classes by ``path`` name (a transfer is built as two waypoints)
@@ -242,16 +259,9 @@ _KEYS: dict[str, tuple[str, ...]] = {
 
 def _scalar(v: Validator, raw: Any, name: str, units: dict[str, tuple[float, str]], what: str) -> tuple[float, str]:
     """A positive ``{ value, unit }`` of the given units: (value in the unit's base, "R"/"beats"/"SI")."""
-    if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
-        v.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} ({what}; unit one of {', '.join(units)}); "
-                     f"got {raw!r}")
-    value, unit = raw["value"], raw["unit"]
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        v.fail(name, f"value: expected a finite number, got {value!r}")
-    if unit not in units:
-        v.fail(name, f"unit {unit!r} is not allowed for {what} (allowed: {', '.join(units)})")
+    value, unit = value_and_unit(v, raw, name, units, what)
     if problem := positive(float(value)):
-        v.fail(name, f"{value!r} {unit} {problem}: {what} must be positive")
+        v.fail(name, f"{value:g} {unit} {problem}: {what} must be positive")
     factor, base = units[unit]
     return float(value) * factor, base
 
@@ -357,10 +367,7 @@ def _check_distance(v: Validator, length: Length, name: str) -> None:
 def _check_speed(v: Validator, path: TrajectoryPath, where: str) -> None:
     """Out of reach: a path given in R and beats that asks for more than MAX_SPEED_R_PER_BEAT (paths in
     m or s are checked against the vehicle when the run starts, :func:`check_reach`)."""
-    units = {getattr(x, "unit", None) for x in vars(path).values()}
-    if isinstance(path, Waypoints):
-        units = {path.times[0].unit, path.points[0][0].unit}
-    if units - {"R", "beats", None, "xy", "xz", "min_jerk", "linear"}:
+    if not path.relative:
         return
     speed = path.peak_speed(_UNIT_VEHICLE)
     if speed > MAX_SPEED_R_PER_BEAT:

@@ -22,7 +22,7 @@ from ._schema import (UNITS, Number, Quantity, String, Validator, identifier, in
 from . import _files
 from .errors import SpecFileError
 from . import scenario_kinds
-from .scenario_kinds import (SETTLING_CRITERIA, Criteria, GustScenario, HeadingStepScenario,
+from .scenario_kinds import (SETTLING_CRITERIA, value_and_unit, Criteria, GustScenario, HeadingStepScenario,
                              InitialScenario, ModeScenario, PositionStepScenario, Scaled, Scenario,
                              TurbulenceScenario, WindStepScenario, mode_perturbation)
 from .scenario_trajectory import TrajectoryScenario, parse_trajectory
@@ -114,14 +114,7 @@ def _parse_scaled(v: Validator, raw: Any, name: str, quantity: str) -> Scaled:
         allowed["-"] = (1.0, "SI")
     what = {"ratio": "w/U (mode 3)", "heading": "an angle", "angle": "an angle", "angular_rate": "an angular rate",
             "speed": "a speed", "length": "a length"}[quantity]
-    if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
-        v.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} with unit one of {', '.join(allowed)}; "
-                     f"got {shown(raw)}")
-    value, unit = raw["value"], raw["unit"]
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        v.fail(name, f"value: expected a finite number, got {shown(value)}")
-    if unit not in allowed:
-        v.fail(name, f"unit {shown(unit)} is not allowed here: {what} (allowed: {', '.join(allowed)})")
+    value, unit = value_and_unit(v, raw, name, allowed, what)
     factor, rel = allowed[unit]
     limit, shown_unit = _BOUNDS[quantity]
     relative = abs(value) * factor / (_SI_SCALE[kind] if rel == "SI" and kind in _SI_SCALE else 1.0)

@@ -80,9 +80,11 @@ def test_velocity_feed_forward_is_the_derivative_of_the_sampled_path(fly, table)
     inner = slice(6, None)                     # from the start on (the start itself is a corner)
     scale = np.abs(world).max()
     assert scale > 0
-    tol = 2e-3 if smooth else 0.0
-    if smooth:
-        assert np.max(np.abs(dp[inner] - world[inner])) <= tol * scale + 1e-3 * scale
+    if smooth:   # second-order differences of a smooth path: within 0.3% of the peak speed
+        assert np.max(np.abs(dp[inner] - world[inner])) <= 3e-3 * scale
+    else:        # piecewise linear: exact but at the beats next to a corner
+        off = np.abs(dp - world).max(axis=1) > 1e-9 * scale
+        assert off.sum() <= 2 * len(table["points"])
     assert np.all(refs[:6, POS] == refs[0, POS])  # held at the start before start_beat
 
 
@@ -128,9 +130,9 @@ BAD = {
     "negative period": (dict(path="figure_eight", size={"value": 1, "unit": "R"}, period={"value": -5, "unit": "beats"}),
                         "trajectory.period: -5 beats must be > 0"),
     "bad unit": (dict(path="circle", radius={"value": 1, "unit": "furlong"}, period={"value": 100, "unit": "beats"}),
-                 "unit 'furlong' is not allowed for a length"),
+                 "unit 'furlong' is not allowed here: a length"),
     "period in metres": (dict(path="circle", radius={"value": 1, "unit": "R"}, period={"value": 1, "unit": "m"}),
-                         "unit 'm' is not allowed for a period"),
+                         "unit 'm' is not allowed here: a period"),
     "unknown key": (dict(path="transfer", to=[1, 0, 0], duration={"value": 50, "unit": "beats"}, radius=3),
                     "trajectory.radius: unknown key for path 'transfer'"),
     "too few waypoints": (dict(path="waypoints", points=[[0, 0, 0, 0]]), "at least 2 waypoints"),
