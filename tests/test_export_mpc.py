@@ -154,9 +154,10 @@ def test_single_precision_gives_the_same_verdicts(exported, plants):
     controller, law = exported("fruit_fly", "single")
     plant = plants("fruit_fly")
     c_law = CControlLaw(law, controller)
+    current_point = dataclasses.replace(controller, preview=False)   # the C law has no preview (README "Trajectories")
     for scenario, fidelity in [(s, "linear") for s in SCENARIOS] + [(s, "averaged") for s in SCENARIOS
                                                                      if s.name in AVERAGED]:
-        python_run, c_run = simulate(controller, scenario, fidelity), simulate(c_law, scenario, fidelity)
+        python_run, c_run = simulate(current_point, scenario, fidelity), simulate(c_law, scenario, fidelity)
         expected = verdict(compute_metrics(python_run, plant), python_run)
         got = verdict(compute_metrics(c_run, plant), c_run)
         assert got.passed == expected.passed, (scenario.name, fidelity, got, expected)
