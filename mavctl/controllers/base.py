@@ -57,6 +57,10 @@ class ControlLaw(Protocol):
 
     inputs : the plant inputs ``step`` returns perturbations of
     dt : how often ``step`` runs [s]; None: once per wingbeat of the plant it runs on
+
+    Optional, not part of the protocol (a law without it runs unchanged): ``preview_samples`` — an
+    int N > 0 makes the closed loop call ``step(x, reference, preview=…)`` with the reference at the
+    law's next N samples, an (N, 12) array [SI] (:mod:`mavctl.closed_loop`); MPC and NMPC have it.
     """
 
     inputs: tuple[str, ...]
