@@ -42,12 +42,15 @@ from .vehicle import Vehicle
 if TYPE_CHECKING:
     from .plant import Plant
 
-__all__ = ["PATHS", "Circle", "FigureEight", "Length", "Time", "TrajectoryPath", "TrajectoryScenario", "Transfer",
+__all__ = ["PATHS", "TRACKING_CRITERIA", "Circle", "FigureEight", "Length", "Time", "TrajectoryPath", "TrajectoryScenario", "Transfer",
            "Waypoints", "parse_trajectory"]
 
 _POS = [STATE_INDEX[s] for s in ("x", "y", "z")]
 _VEL = [STATE_INDEX[s] for s in ("u", "v", "w")]
 _PSI = STATE_INDEX["psi_b"]
+
+#: the criteria (:class:`~mavctl.scenario_kinds.Criteria` keys) only a trajectory scenario is held to
+TRACKING_CRITERIA = ("max_rms_tracking_error", "max_peak_tracking_error")
 
 #: the largest distance of a path point from the origin [R], and the largest speed a path may ask
 #: for [R per wingbeat] (about 0.2 U for these vehicles, U ≈ 2.3 R per beat): beyond it is out of reach

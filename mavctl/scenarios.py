@@ -25,7 +25,7 @@ from . import scenario_kinds
 from .scenario_kinds import (SETTLING_CRITERIA, value_and_unit, Criteria, GustScenario, HeadingStepScenario,
                              InitialScenario, ModeScenario, PositionStepScenario, Scaled, Scenario,
                              TurbulenceScenario, WindStepScenario, mode_perturbation)
-from .scenario_trajectory import TrajectoryScenario, parse_trajectory
+from .scenario_trajectory import TRACKING_CRITERIA, TrajectoryScenario, parse_trajectory
 from .signals import STATES
 from .turbulence import TAU_RANGE, dryden_turbulence
 
@@ -187,9 +187,11 @@ def parse_scenarios(data: dict, path: str | Path = "<scenarios>") -> list[Scenar
         if "score_from_beat" in cls.takes and (d["score_from_beat"] or 0) >= d["beats"]:
             v.fail(f"{where}.score_from_beat", f"{d['score_from_beat']} is not before the end of the run "
                                                f"({d['beats']} beats)")
-        # a kind that does not settle (turbulence) is held to the settling criteria only where its own table asks
-        criteria = Criteria(**{k: (None if k in SETTLING_CRITERIA and not cls.settles_by_default
-                                   and k not in crit_raw else crit[k]) for k in _CRITERIA})
+        # a kind that does not settle (turbulence) is held to the settling criteria only where its own table asks;
+        # only a trajectory has a tracking error
+        criteria = Criteria(**{k: (None if (k in SETTLING_CRITERIA and not cls.settles_by_default and k not in crit_raw)
+                                   or (k in TRACKING_CRITERIA and cls is not TrajectoryScenario) else crit[k])
+                               for k in _CRITERIA})
         common = {"name": d["name"], "beats": d["beats"], "description": d["description"], "criteria": criteria}
         out.append(cls.from_table(common, values))
     return out

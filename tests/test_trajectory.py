@@ -219,6 +219,8 @@ def test_other_kinds_have_no_tracking_metrics(fly, laws):
     step = next(s for s in load_scenarios() if s.name == "step_x")
     m = compute_metrics(simulate(laws["lqr"], step, "linear"), fly)
     assert m.rms_tracking_error is None and m.tracking_lag_beats is None
+    assert step.criteria.max_rms_tracking_error is None and step.criteria.max_peak_tracking_error is None
+    assert "max_rms_tracking_error" not in step.criteria.checked() and circle().criteria.max_rms_tracking_error == 0.5
 
 
 # -- preview -------------------------------------------------------------------------------
