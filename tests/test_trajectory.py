@@ -21,7 +21,7 @@ from mavctl.closed_loop import simulate
 from mavctl.controllers import design
 from mavctl.controllers.base import Controller
 from mavctl.controllers.spec import parse_spec
-from mavctl.errors import SpecFileError
+from mavctl.errors import ArgumentError, SpecFileError
 from mavctl.metrics import compute_metrics, tracking_lag, verdict
 from mavctl.scenarios import TrajectoryScenario, load_scenarios, parse_scenarios
 from mavctl.signals import STATE_INDEX
@@ -364,3 +364,24 @@ def test_slow_circle_error_at_the_linear_fidelity_is_within_the_sensitivity_boun
     assert m.peak_tracking_error <= 1.01 * bound, (m.peak_tracking_error / R, bound / R)
     assert m.rms_tracking_error == pytest.approx(bound / math.sqrt(2), rel=0.02), (m.rms_tracking_error / R, bound / R)
     assert bound < 0.2 * rho                                           # slow: well inside the bandwidth
+
+
+@pytest.mark.parametrize("name", ["mpc", "nmpc"])
+def test_a_bad_preview_is_refused_with_one_line(laws, name):
+    law = laws[name]
+    law.reset()
+    x = np.zeros(12)
+    with pytest.raises(ArgumentError, match=r"preview must have shape \(samples, 12\), got \(3, 5\)"):
+        law.step(x, np.zeros(12), preview=np.zeros((3, 5)))
+    bad = np.zeros((4, 12))
+    bad[2, 0] = np.nan
+    with pytest.raises(ArgumentError, match="preview reference u = nan is not finite"):
+        law.step(x, np.zeros(12), preview=bad)
+    law.reset()
+    # a still preview is the held reference: the same input as without preview
+    ref = np.zeros(12)
+    ref[I["x"]] = 1e-4
+    u_held = law.step(x, ref)
+    law.reset()
+    assert law.step(x, ref, preview=np.tile(ref, (3, 1))) == pytest.approx(u_held, rel=1e-6, abs=1e-12)
+    law.reset()
