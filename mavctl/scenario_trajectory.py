@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from ._schema import UNITS, NumberList, String, Validator, positive
+from ._schema import UNITS, String, Validator, positive
 from .errors import ArgumentError
 from .scenario_kinds import _Disturbance, value_and_unit
 from .scales import DEG
@@ -42,8 +42,8 @@ from .vehicle import Vehicle
 if TYPE_CHECKING:
     from .plant import Plant
 
-__all__ = ["PATHS", "TRACKING_CRITERIA", "Circle", "FigureEight", "Length", "Time", "TrajectoryPath", "TrajectoryScenario", "Transfer",
-           "Waypoints", "parse_trajectory"]
+__all__ = ["PATHS", "TRACKING_CRITERIA", "Circle", "FigureEight", "Length", "Time", "TrajectoryPath", "TrajectoryScenario",
+           "Waypoints", "check_reach", "min_jerk", "parse_trajectory"]
 
 _POS = [STATE_INDEX[s] for s in ("x", "y", "z")]
 _VEL = [STATE_INDEX[s] for s in ("u", "v", "w")]
