@@ -61,12 +61,21 @@ in :attr:`MPCController.last` (``fallback``, ``status``; ``last_status``):
 
 The returned input is always finite and projected onto the input and rate limits.
 
+Preview (``MPCController.preview``, on by default; :attr:`MPCController.preview_samples` = N): the
+closed loop passes the reference at the next N samples, and a moving reference r_0 … r_N enters
+the error model as ẽ_{k+1} = A ẽ_k + B u_k + d_k with d_k = A r_k − r_{k+1} (positions in the
+heading frame of the current ψ_b).  The predicted errors gain Λ D (:func:`~.qp.preview_matrix`,
+D = (d_0 … d_{N-1})), so the linear cost, the attitude rows (which bound x = ẽ + r_{k+1}) and the
+warm-start tail gain ``preview_G @ D``.  A reference at rest at an equilibrium (position and
+heading commands) has D = 0: steps and MPC = LQR are unchanged.  Without a preview the
+reference is held over the horizon, as the exported C law does.
+
 Modules: :mod:`.qp` builds the condensed QP; :mod:`.controller` holds the design, the
 OSQP solver and the runtime law.
 """
 
 from .controller import ACCEPTED, MPCController, MPCDesign, MPCStep, design_mpc, osqp_settings
-from .qp import BOUNDED, SPARSITY_TOLERANCE, CondensedQP, condensed_qp, prediction_matrices
+from .qp import BOUNDED, SPARSITY_TOLERANCE, CondensedQP, condensed_qp, prediction_matrices, preview_matrix
 
 __all__ = ["ACCEPTED", "BOUNDED", "SPARSITY_TOLERANCE", "CondensedQP", "MPCController", "MPCDesign", "MPCStep",
-           "condensed_qp", "design_mpc", "osqp_settings", "prediction_matrices"]
+           "condensed_qp", "design_mpc", "osqp_settings", "prediction_matrices", "preview_matrix"]

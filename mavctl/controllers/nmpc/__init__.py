@@ -67,6 +67,12 @@ LQR's design model with integrators.  Rate limits carry the previous input as m 
 states.  Variables are ordered stage-wise, [u₀, x₁, u₁ ε₁, …, x_N], constraints [gap₀,
 path₀, gap₁, path₁, …], the layout the structure-exploiting solvers (hpipm, fatrop) need.
 
+Preview (``NMPCController.preview``, on by default; ``preview_samples`` = N): stage k's error
+ẽ_k and integrator update use the reference r_k of the closed loop's preview instead of one
+reference held over the horizon.  That is a second OCP (``NMPCDesign.preview_ocp``, parameter
+p = [x̃₀, r̃₀ … r̃_N]) with the same variables and constraints, so warm starts carry over; the
+first (p = [x̃₀, r̃]) is the one the C export fills, without preview.
+
 Solvers (``[nmpc] solver``): ``"sqpmethod"`` with ``qpsol`` "qrqp" (the schema's
 default: sparse active set), "hpipm" (``controllers/nmpc.toml``: Riccati interior point on
 the stage structure, the fastest here) or "osqp"; ``"ipopt"``; ``"fatrop"``
