@@ -20,11 +20,13 @@ undisturbed hover.  Kinds (the ``kind`` key of a scenario file):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from ._schema import Validator, shown
 from .errors import ArgumentError
 from .linear import submatrix
 from .modes import modal_analysis
@@ -42,6 +44,20 @@ _POSITION = [STATE_INDEX["x"], STATE_INDEX["y"], STATE_INDEX["z"]]
 def position_error(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """(K,) distance of the position in states ``x`` (K, 12) from that of ``reference`` [m]."""
     return np.linalg.norm(x[:, _POSITION] - reference[:, _POSITION], axis=1)
+
+
+def value_and_unit(v: Validator, raw: Any, name: str, allowed: dict[str, Any], what: str) -> tuple[int | float, str]:
+    """(value as written, unit) of a scenario file's ``{ value, unit }``: a finite number and a unit
+    in ``allowed`` (``what`` names the kind of quantity in the message), else one line."""
+    if not isinstance(raw, dict) or set(raw) != {"value", "unit"}:
+        v.fail(name, f"expected {{ value = <number>, unit = \"<unit>\" }} with unit one of {', '.join(allowed)}; "
+                     f"got {shown(raw)}")
+    value, unit = raw["value"], raw["unit"]
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        v.fail(name, f"value: expected a finite number, got {shown(value)}")
+    if unit not in allowed:
+        v.fail(name, f"unit {shown(unit)} is not allowed here: {what} (allowed: {', '.join(allowed)})")
+    return value, unit
 
 
 @dataclass(frozen=True)
@@ -85,6 +101,8 @@ class Criteria:
         of the limit [-] (0: never saturate)
     max_fallback_share : float — largest share of the controller's samples in which an MPC or
         NMPC fell back from its solver's answer (:attr:`mavctl.closed_loop.Run.fallbacks`) [-]
+    max_rms_tracking_error : float | None — trajectories: RMS of ‖p − p_ref‖ over the scored window [R]
+    max_peak_tracking_error : float | None — trajectories: largest ‖p − p_ref‖ over the scored window [R]
     """
 
     attitude_limit: float = 30 * DEG
@@ -100,6 +118,8 @@ class Criteria:
     max_saturation_fraction: float = 0.1
     input_excess: float = 1.0
     max_fallback_share: float = 0.05
+    max_rms_tracking_error: float | None = 0.5
+    max_peak_tracking_error: float | None = 0.75
 
     def checked(self) -> dict[str, float]:
         """The limits of the criteria that are checked (not None), by key, in :data:`CRITERIA_UNITS`."""
@@ -111,7 +131,7 @@ CRITERIA_UNITS: dict[str, str] = {
     "attitude_limit": "rad", "overshoot_limit": "-", "settle_wingbeats": "wingbeats", "settle_seconds": "s",
     "settle_tolerance": "-", "max_final_error": "-", "max_final_position_error": "R", "max_peak_input": "-",
     "max_rms_input": "-", "max_input_rate": "-", "max_saturation_fraction": "-", "input_excess": "-",
-    "max_fallback_share": "-"}
+    "max_fallback_share": "-", "max_rms_tracking_error": "R", "max_peak_tracking_error": "R"}
 
 
 #: the criteria that need the run to settle: not checked for a kind that does not settle by

@@ -137,6 +137,9 @@ class CController:
     returned 1 (MPC/NMPC fell back to the saturated LQR law) counts in :attr:`fallback_counts`.
     """
 
+    #: the exported C laws take the current reference only (README "Trajectories"): no preview
+    preview_samples = 0
+
     def __init__(self, library: Path, package: dict[str, Any], python: Controller | None = None,
                  directory: Path | None = None):
         self.package = package

@@ -52,6 +52,9 @@ class CMeasuredController:
     measurements : the (y, available) of every sample since the last reset
     """
 
+    #: the exported C laws take the current reference only (README "Trajectories"): no preview
+    preview_samples = 0
+
     def __init__(self, c: CController, python: Any, seed: int = 0):
         self.c, self.python = c, python
         self.inputs, self.dt, self.name, self.package = c.inputs, c.dt, c.name, c.package
