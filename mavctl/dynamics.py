@@ -150,6 +150,11 @@ class AveragedDynamics(_WingbeatDynamics):
         xk = x
         for _ in range(self.steps_per_beat):
             xk = _rk4(f, xk, h)
+        # the stages repeat the state-independent kinematics of every node (stroke angle,
+        # rate, angle of attack and their trig): common-subexpression elimination computes
+        # them once a beat (CasADi >= 3.6; the same values, fewer instructions)
+        if hasattr(ca, "cse"):
+            xk = ca.cse(xk)
         return ca.Function("averaged_beat", [x, params, wind], [xk], ["x", "params", "wind"], ["x_next"])
 
     def linearize(self, params: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:

@@ -19,6 +19,7 @@ second: :meth:`Plant.a_matrix_differences` says how the two differ.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import functools
 from functools import cached_property
 from typing import Any
 
@@ -51,20 +52,23 @@ SUBSYSTEM_STATES: dict[str, tuple[str, ...]] = {
 }
 
 
+@functools.lru_cache(maxsize=64)
 def mixer_matrix(inputs: tuple[str, ...]) -> np.ndarray:
-    """The 9×m matrix mapping input perturbations onto :data:`mavctl.blade_element.PARAMETERS`."""
+    """The 9×m matrix mapping input perturbations onto :data:`mavctl.blade_element.PARAMETERS`
+    (computed once per tuple of input names; read-only)."""
     M = np.zeros((len(be.PARAMETERS), len(inputs)))
     for j, name in enumerate(inputs):
         if name not in MIXER:
             raise ArgumentError(f"input {name!r} is not known (allowed: {', '.join(MIXER)})")
         for param, coefficient in MIXER[name].items():
             M[be.PARAMETERS.index(param), j] = coefficient
+    M.flags.writeable = False
     return M
 
 
 def kinematic_parameters(trim_params, inputs: tuple[str, ...], delta):
     """Kinematic parameter vector at trim plus the input perturbations (numpy or CasADi)."""
-    return trim_params + mixer_matrix(inputs) @ delta
+    return trim_params + mixer_matrix(tuple(inputs)) @ delta
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ the plant's lifetime.
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import replace
 from typing import Callable, Union
 
@@ -30,11 +31,16 @@ from . import blade_element as be
 from . import dynamics as dyn
 from . import periodic as per
 from .errors import ArgumentError
-from .plant import Plant, kinematic_parameters
+from .plant import Plant, mixer_matrix
 from .signals import FIDELITIES, STATES
 
-#: cycle-average nodes per half-stroke of the averaged fidelity (see BladeElementModel)
-AVERAGED_POINTS_PER_HALFSTROKE = 12
+#: cycle-average nodes per half-stroke of the averaged fidelity (see BladeElementModel).
+#: The study (``_averaged_error`` of tests/test_speed_invariants.py: 20 open-loop beats from
+#: 0.1 U / 0.1 rad against 48 nodes and 8 RK4 steps, the fidelity's own steps per beat):
+#: 6 nodes 1.2e-2 (fruit fly), 1.8e-2 (hawkmoth), 3.6e-3 (bumblebee); 8 nodes 1.9e-3,
+#: 4.8e-3, 1.4e-3; 12 nodes 5.3e-4, 1.9e-3, 7.3e-4.  8 is the fewest within the 1%
+#: convergence tolerance on every vehicle, with a margin of 2 or more.
+AVERAGED_POINTS_PER_HALFSTROKE = 8
 
 #: the dynamic states of the periodic orbit: u v w p q r phi_b theta_b (psi_b and the
 #: position drift freely)
@@ -65,6 +71,12 @@ class LinearStepper:
         g = np.concatenate([u, wind])
         return self.Ad @ x + self.Gd @ g, self.Psi @ x + self.Gamma @ g
 
+    def many(self, X: np.ndarray, U: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The beat of N vehicles at once: rows of X (N, 12), U (N, m), W (N, 3); one matrix
+        product per output (round-off from :meth:`__call__`: another order of the sums)."""
+        G = np.hstack([U, W])
+        return X @ self.Ad.T + G @ self.Gd.T, X @ self.Psi.T + G @ self.Gamma.T
+
 
 @functools.lru_cache(maxsize=32)
 def averaged_beat(model: be.BladeElementModel, steps_per_beat: int) -> ca.Function:
@@ -74,7 +86,63 @@ def averaged_beat(model: be.BladeElementModel, steps_per_beat: int) -> ca.Functi
     return dyn.AveragedDynamics(model, steps_per_beat=steps_per_beat).beat
 
 
-class AveragedStepper:
+class NumericCall:
+    """A CasADi function evaluated on numpy arrays through its own buffers
+    (``Function.buffer``): no DM is made per call, which costs more than a small
+    function itself.  ``call(*args)`` copies the arguments (1-D, a matrix argument in
+    column-major order) in and returns fresh copies of the outputs (1-D, likewise).
+    Each thread gets its own buffers."""
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        self._local = threading.local()
+
+    def _buffers(self):
+        b = getattr(self._local, "b", None)
+        if b is None:
+            f = self.f
+            args = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+            res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+            buf, trigger = f.buffer()
+            for i, a in enumerate(args):
+                buf.set_arg(i, memoryview(a))
+            for i, r in enumerate(res):
+                buf.set_res(i, memoryview(r))
+            b = self._local.b = (args, res, trigger, buf)
+        return b
+
+    def __call__(self, *values) -> list[np.ndarray]:
+        args, res, trigger, _buf = self._buffers()
+        for a, v in zip(args, values):
+            a[:] = v
+        trigger()
+        return [r.copy() for r in res]
+
+
+def numeric(f: ca.Function):
+    """:class:`NumericCall` of ``f`` where CasADi has ``Function.buffer``, else a plain call
+    returning numpy arrays (the same values)."""
+    if hasattr(f, "buffer"):
+        return NumericCall(f)
+    return lambda *values: [np.array(r).ravel(order="F") for r in f.call([ca.DM(v) for v in values])]
+
+
+class _Mapped:
+    """What the nonlinear steppers share: numeric calls of their beat ``f``, one and mapped."""
+
+    def _many(self, X: np.ndarray, U: np.ndarray, W: np.ndarray) -> list[np.ndarray]:
+        """``f`` on the rows of X (N, 12), U (N, m), W (N, 3): one mapped call (``f.map(N)``,
+        serial: each column runs the instructions of one call, so the values are a single
+        call's), outputs as (N, 12) arrays."""
+        n = len(X)
+        call = self._maps.get(n)
+        if call is None:
+            call = self._maps[n] = numeric(self.f.map(n))
+        P = self.params0 + U @ self.mixer.T
+        return [r.reshape(n, -1) for r in call(np.ravel(X), np.ravel(P), np.ravel(W))]
+
+
+class AveragedStepper(_Mapped):
     """One beat of the cycle-averaged nonlinear model; the beat mean is the trapezoid of the ends.
     RK4 steps per beat: :func:`mavctl.dynamics.steps_for` of the plant's hover matrix."""
 
@@ -82,11 +150,19 @@ class AveragedStepper:
         self.steps_per_beat = dyn.steps_for(plant.A, plant.flap_frequency)
         self.f = averaged_beat(plant.model, self.steps_per_beat)
         self.plant = plant
+        #: kinematic parameters at trim, and the mixer of the plant's inputs
+        self.params0, self.mixer = np.asarray(plant.trim_params, float), mixer_matrix(tuple(plant.inputs))
+        self._call, self._maps = numeric(self.f), {}
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        params = kinematic_parameters(self.plant.trim_params, self.plant.inputs, u)
-        x_next = np.array(self.f(x, params, wind)).ravel()
+        x_next, = self._call(x, self.params0 + self.mixer @ u, wind)
         return x_next, 0.5 * (x + x_next)
+
+    def many(self, X: np.ndarray, U: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The beat of N vehicles at once: rows of X (N, 12), U (N, m), W (N, 3); one mapped
+        CasADi call, each row equal to :meth:`__call__` of it."""
+        X_next, = self._many(X, U, W)
+        return X_next, 0.5 * (X + X_next)
 
 
 def periodic_orbit(beat: Callable, params: np.ndarray) -> np.ndarray:
@@ -108,7 +184,7 @@ def periodic_orbit(beat: Callable, params: np.ndarray) -> np.ndarray:
     return per.periodic_orbit(lambda x: beat(x, params, ca.DM(wind))[0], guess, scale)
 
 
-class ResolvedStepper:
+class ResolvedStepper(_Mapped):
     """One beat of the resolved model about its periodic hover orbit
     (:func:`mavctl.periodic.periodic_trim`: trimmed kinematics and phase-0 state, zero mean
     velocity).  The state it takes and returns is the beat-start state minus the orbit's
@@ -122,12 +198,17 @@ class ResolvedStepper:
         self.plant = plant
         #: the periodic hover the perturbations are measured against
         self.trim = trim
+        self.params0, self.mixer = np.asarray(trim.params, float), mixer_matrix(tuple(plant.inputs))
+        self._call, self._maps = numeric(self.f), {}
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        params = kinematic_parameters(self.trim.params, self.plant.inputs, u)
-        x_next, x_mean = self.f(x + self.trim.orbit_state, params, wind)
-        return (np.array(x_next).ravel() - self.trim.orbit_state,
-                np.array(x_mean).ravel() - self.trim.mean_state)
+        x_next, x_mean = self._call(x + self.trim.orbit_state, self.params0 + self.mixer @ u, wind)
+        return x_next - self.trim.orbit_state, x_mean - self.trim.mean_state
+
+    def many(self, X: np.ndarray, U: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The beat of N vehicles at once (see :meth:`AveragedStepper.many`)."""
+        X_next, X_mean = self._many(X + self.trim.orbit_state, U, W)
+        return X_next - self.trim.orbit_state, X_mean - self.trim.mean_state
 
 
 #: (model, trim parameters, trim variable, steps) -> (beat, periodic trim), shared by the
