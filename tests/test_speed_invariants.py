@@ -3,8 +3,10 @@
 - the resolved model's RK4 step keeps each wing's half-stroke of its midpoint, so a
   round-off change of the split cycle cannot flip a stroke reversal on a step boundary
   (the per-node choice it replaced does flip it: the failing case);
-- the averaged model's default resolution (RK4 steps chosen from the fastest mode) stays
-  within the convergence tolerance of a fine reference (one step fails it for the hawkmoth);
+- the averaged model's default resolution (RK4 steps chosen from the fastest mode, 8
+  averaging nodes per half-stroke) stays within the convergence tolerance of a fine
+  reference (one step fails it for the hawkmoth, 6 nodes for the fruit fly and the hawkmoth);
+- the steppers' buffered and mapped CasADi calls give the plain call's values bit for bit;
 - plants of one vehicle share the compiled one-beat maps;
 - the batched Monte Carlo gives the sample-by-sample values bit for bit, in this process and
   on a pool;
@@ -14,6 +16,7 @@
 No timing is asserted here.
 """
 
+import functools
 import subprocess
 import sys
 
@@ -88,22 +91,30 @@ def test_a_per_node_half_stroke_flips_with_round_off(fly):
 
 # -- the averaged model's resolution ------------------------------------------------------------
 
-def _averaged_error(species, points, steps, beats=20):
-    """Largest difference over ``beats`` open-loop beats from 0.1 U / 0.1 rad (every state),
-    relative to that state's largest response, against 48 nodes and 8 RK4 steps per beat."""
+@functools.lru_cache(maxsize=None)
+def _averaged_run(species, points, steps, beats=20):
+    """``beats`` open-loop beats of the averaged model from 0.1 U / 0.1 rad (every state)."""
     v = load_vehicle(species)
-    plant = build_plant(v)
+    plant = _plant(species)
     x0 = np.zeros(12)
     x0[:6] = np.array([0.1, -0.1, 0.1, 0.1, -0.1, 0.1]) * state_scales(v)[:6]
     x0[I["phi_b"]], x0[I["theta_b"]] = 0.1, -0.1
-    runs = []
-    for p, s in ((points, steps), (48, 8)):
-        f = dyn.AveragedDynamics(be.BladeElementModel(v, points_per_halfstroke=p), steps_per_beat=s).beat
-        xs = [x0]
-        for _ in range(beats):
-            xs.append(np.array(f(xs[-1], plant.trim_params, NO_WIND)).ravel())
-        runs.append(np.array(xs))
-    coarse, fine = runs
+    f = dyn.AveragedDynamics(be.BladeElementModel(v, points_per_halfstroke=points), steps_per_beat=steps).beat
+    xs = [x0]
+    for _ in range(beats):
+        xs.append(np.array(f(xs[-1], plant.trim_params, NO_WIND)).ravel())
+    return np.array(xs)
+
+
+@functools.lru_cache(maxsize=None)
+def _plant(species):
+    return build_plant(species)
+
+
+def _averaged_error(species, points, steps, beats=20):
+    """Largest difference over ``beats`` open-loop beats from 0.1 U / 0.1 rad (every state),
+    relative to that state's largest response, against 48 nodes and 8 RK4 steps per beat."""
+    coarse, fine = _averaged_run(species, points, steps, beats), _averaged_run(species, 48, 8, beats)
     states = [i for i in range(12) if i != I["psi_b"]]
     return max(np.max(np.abs(coarse[:, i] - fine[:, i])) / np.max(np.abs(fine[:, i])) for i in states)
 
@@ -112,7 +123,7 @@ def _averaged_error(species, points, steps, beats=20):
 def test_averaged_steps_per_beat_follow_the_fastest_mode(species, steps):
     """The averaged fidelity's RK4 steps per beat (:func:`mavctl.dynamics.steps_for`) keep the
     response within the 1% convergence tolerance of a fine reference (48 nodes, 8 steps)."""
-    plant = build_plant(species)
+    plant = _plant(species)
     stepper = sim.stepper(plant, "averaged")
     assert stepper.steps_per_beat == dyn.steps_for(plant.A, plant.flap_frequency) == steps
     assert _averaged_error(species, sim.AVERAGED_POINTS_PER_HALFSTROKE, steps) < 0.01
@@ -122,6 +133,34 @@ def test_one_averaged_step_per_beat_is_too_coarse_for_the_hawkmoth():
     """The failing case of the 1% convergence criterion: the hawkmoth (|λ|max/n = 1.28) with one
     RK4 step per beat."""
     assert _averaged_error("hawkmoth", sim.AVERAGED_POINTS_PER_HALFSTROKE, 1) > 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("species, steps", [("fruit_fly", 1), ("hawkmoth", 2)])
+def test_six_averaging_nodes_are_too_few(species, steps):
+    """The failing case of the 1% convergence criterion for the averaging nodes: 6 per half-stroke
+    (the fidelity uses 8, :data:`mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE`, the fewest that pass)."""
+    assert sim.AVERAGED_POINTS_PER_HALFSTROKE == 8
+    assert _averaged_error(species, 6, steps) > 0.01
+
+
+@pytest.mark.parametrize("fidelity", ["averaged", "resolved"])
+def test_the_steppers_numeric_calls_are_the_casadi_calls(fly, fidelity):
+    """The steppers call their beat through numpy buffers (``Function.buffer``) and, for many
+    vehicles at once, one mapped call: both give the plain CasADi call's values bit for bit."""
+    step = sim.stepper(fly, fidelity)
+    x, u = _state(fly), 0.1 * fly.limits.upper
+    x0 = x + step.trim.orbit_state if fidelity == "resolved" else x
+    params = step.params0 + step.mixer @ u
+    plain = np.array(step.f(x0, params, NO_WIND)[0] if fidelity == "resolved" else step.f(x0, params, NO_WIND)).ravel()
+    x_next, _mean = step(x, u, NO_WIND)
+    offset = step.trim.orbit_state if fidelity == "resolved" else 0.0
+    assert np.array_equal(x_next, plain - offset)
+    X, U = np.array([x, 0.5 * x, 0 * x]), np.array([u, -u, 0 * u])
+    many_next, many_mean = step.many(X, U, np.zeros((3, 3)))
+    for i in range(3):
+        one_next, one_mean = step(X[i], U[i], NO_WIND)
+        assert np.array_equal(many_next[i], one_next) and np.array_equal(many_mean[i], one_mean)
 
 
 def test_plants_of_one_vehicle_share_the_one_beat_maps():
