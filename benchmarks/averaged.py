@@ -20,22 +20,32 @@ Run ``python benchmarks/averaged.py`` (``--help`` for the options).
 Recorded run
 ------------
 ``--rounds 1 --repeats 5 --calls 50``, the 2-core development machine shared with other
-jobs (load average 6.8); CPU µs per beat, averaged/resolved, and the build time of the
-second plant of a vehicle [s]::
+jobs (load average 5.4); CPU µs per beat, averaged/resolved, against ``/work/main``::
 
-    vehicle          before: avg   res  ratio  2nd build    after: avg   res  ratio  2nd build
-    fruit_fly                422   278   1.52  1.75/0.48           194   243   0.80  0.00/0.00
-    hawkmoth                 415   272   1.53  1.91/0.29           313   229   1.36  0.00/0.00
-    stalk_eyed_fly           400   267   1.50  1.01/0.24           186   237   0.79  0.00/0.00
-    bumblebee                374   279   1.34  0.85/0.25           181   222   0.82  0.00/0.00
+    vehicle          before: avg   res  ratio    after: avg   res  ratio
+    fruit_fly                175   207   0.84           93   190   0.49
+    hawkmoth                 288   215   1.34          132   142   0.93
+    stalk_eyed_fly           353   372   0.95           66   138   0.47
+    bumblebee                163   210   0.78           65   133   0.49
 
-The averaged model evaluates its cycle average (2 wings × 2 half-strokes × 12 nodes × 4
-strips) at every RK4 stage: 4 or 8 times a beat, against the resolved model's 72 single
-phases; a beat at ≤ ¼ of a resolved one needs one averaged-wrench evaluation a beat.  A
-scheme that does that (the wrench at a predicted mid-beat airspeed, linear in the airspeed
-about it with the hover Jacobian) was tried and measured 10× less accurate than these
-RK4 steps (0.1 U / 0.1 rad, 20 beats: 3.6e-3 against 3.1e-4 of the fine reference for the
-fruit fly, 4e-2 for the hawkmoth), so it is not used.
+What changed: 8 averaging nodes per half-stroke instead of 12 (the fewest within the 1%
+convergence tolerance: ``mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE``), ``casadi.cse``
+of the beat graph (the state-independent kinematics of the nodes once a beat, not once per
+RK4 stage: 24 300 → 20 400 instructions for the fruit fly), and both steppers calling
+CasADi through numpy buffers (``Function.buffer``; a DM per call cost ≈ 50 µs).
+
+Why not ≤ ¼: a beat evaluates (RK4 stages) × (2 half-strokes × nodes) × 2 wings × 4 strips
+strip terms — 4 × 16 × 8 = 512 for the fruit fly, 1 024 for the hawkmoth (2 steps) —
+against the resolved model's 72 × 8 = 576, at about the same cost per strip term (≈ 33
+instructions: atan2, sin, cos, sqrt and the arithmetic, all depending on the airspeed).
+Only 15% of the averaged wrench is state-independent (what ``cse`` can share), 6 nodes
+fail the tolerance, and the cheaper integrations tried fail it too: the wrench at a
+predicted mid-beat airspeed, linear about it with the hover Jacobian (3.6e-3 against
+3.1e-4 of the fine reference for the fruit fly, 4e-2 for the hawkmoth), an exponential
+integrator (ETD2RK on the hover A: 0.10 fruit fly, 0.60 hawkmoth; ETD1 0.56 and 2.2), two
+strips on the chord's own 2-point Gauss rule (exact hover moments; the hawkmoth 1.1e-2 at 8
+nodes).  CasADi's JIT (C through gcc -O1) runs the fruit fly's averaged beat 2.4× faster
+with the same bits but takes 16 s to compile per process, so it is not used.
 """
 
 from __future__ import annotations

@@ -14,16 +14,17 @@ Run ``python benchmarks/batch_sim.py`` (``--help`` for the options).
 
 Recorded run
 ------------
-``--rounds 3``, fruit fly, LQR, the 12 default scenarios (3 250 beats in all), the 2-core
-development machine shared with other jobs (load average ≈ 8); median CPU s::
+``--rounds 3``, fruit fly, LQR, the 12 default scenarios (3 400 beats in all), the 2-core
+development machine shared with other jobs (load average 7.5); median s::
 
-    fidelity   one by one  together  speed-up  largest difference
-    linear          0.30      0.19      1.6    7e-16
-    averaged        0.80      0.43      1.9    0
-    resolved        1.10      1.10      1.0    0
+    fidelity     one by one (CPU, wall)   together (CPU, wall)   speed-up (CPU)   largest difference
+    linear            0.22   0.69              0.10   0.30             2.27           7.3e-16
+    averaged          0.48   1.66              0.32   1.02             1.49           2.5e-15
+    resolved          0.75   2.29              0.60   1.80             1.25           2.0e-15
 
-At the resolved fidelity the beat itself (72 RK4 stages) is the cost, and a mapped call
-saves only the per-call overhead, which is already small (``Function.buffer``).
+What is saved is the per-beat Python of the loop and the law (≈ 65 µs a scenario-beat one
+by one); the beat's own arithmetic (one mapped call runs each column's instructions as a
+single call does) stays, which is most of a resolved beat.
 """
 
 from __future__ import annotations
