@@ -122,9 +122,13 @@ class NumericCall:
 def numeric(f: ca.Function):
     """:class:`NumericCall` of ``f`` where CasADi has ``Function.buffer``, else a plain call
     returning numpy arrays (the same values)."""
-    if hasattr(f, "buffer"):
-        return NumericCall(f)
-    return lambda *values: [np.array(r).ravel(order="F") for r in f.call([ca.DM(v) for v in values])]
+    try:
+        call = NumericCall(f)
+        call._buffers()
+        return call
+    except (AttributeError, TypeError, NotImplementedError, RuntimeError):
+        return lambda *values: [np.array(r).ravel(order="F") for r in
+                                f.call([ca.reshape(ca.DM(v), *f.size_in(i)) for i, v in enumerate(values)])]
 
 
 class _Mapped:

@@ -163,6 +163,23 @@ def test_the_steppers_numeric_calls_are_the_casadi_calls(fly, fidelity):
         assert np.array_equal(many_next[i], one_next) and np.array_equal(many_mean[i], one_mean)
 
 
+def test_without_function_buffer_the_plain_call_gives_the_same_values(fly, monkeypatch):
+    """The fallback of :func:`mavctl.simulators.numeric` (a CasADi without ``Function.buffer``),
+    on a mapped beat whose arguments are matrices."""
+    step = sim.stepper(fly, "averaged")
+    f = step.f.map(2)
+    X, P, W = np.ravel([_state(fly), 0.5 * _state(fly)]), np.ravel([step.params0] * 2), np.zeros(6)
+    buffered = sim.numeric(f)
+    assert isinstance(buffered, sim.NumericCall)
+
+    def no_buffer(_f):
+        raise AttributeError("'Function' object has no attribute 'buffer'")
+
+    monkeypatch.setattr(sim, "NumericCall", no_buffer)
+    plain = sim.numeric(f)
+    assert np.array_equal(plain(X, P, W)[0], buffered(X, P, W)[0])
+
+
 def test_plants_of_one_vehicle_share_the_one_beat_maps():
     """The designs of one vehicle (one plant each) get the same compiled averaged and resolved
     beats and the same periodic trim, built once."""
