@@ -42,9 +42,9 @@ Only 15% of the averaged wrench is state-independent (what ``cse`` can share), 6
 fail the tolerance, and the cheaper integrations tried fail it too: the wrench at a
 predicted mid-beat airspeed, linear about it with the hover Jacobian (3.6e-3 against
 3.1e-4 of the fine reference for the fruit fly, 4e-2 for the hawkmoth), an exponential
-integrator (ETD2RK on the hover A: 0.10 fruit fly, 0.60 hawkmoth; ETD1 0.56 and 2.2), two
-strips on the chord's own 2-point Gauss rule (exact hover moments; the hawkmoth 1.1e-2 at 8
-nodes).  CasADi's JIT (C through gcc -O1) runs the fruit fly's averaged beat 2.4× faster
+integrator (ETD2RK on the hover A: 0.10 fruit fly, 0.60 hawkmoth; ETD1 0.56 and 2.2), fewer
+strips on the chord's own Gauss rule (exact hover moments): two give the hawkmoth 1.1e-2 at
+8 nodes, three 8.8e-3 (fruit fly 2.3e-3: a 25% saving, too close to the tolerance to take).  CasADi's JIT (C through gcc -O1) runs the fruit fly's averaged beat 2.4× faster
 with the same bits but takes 16 s to compile per process, so it is not used.
 """
 

@@ -50,7 +50,7 @@ def _assert_same(one, many, plant):
 
 
 @pytest.mark.parametrize("fidelity", ["linear", "averaged",
-                                      pytest.param("resolved", marks=pytest.mark.slow)])
+                                      "resolved"])
 @pytest.mark.parametrize("spec", ["lqr", "pole_placement"])
 def test_default_scenarios_together_are_the_scenarios_one_by_one(spec, fidelity):
     c = design_for("fruit_fly", spec)
