@@ -21,12 +21,14 @@ from typing import Any, Sequence
 import numpy as np
 from tqdm import tqdm
 
+from .actuators import ActuatorSet
 from .analysis import Analysis, analyze
 from .closed_loop import SimulationOptions, simulate
 from .controllers import Controller, bundled_specs, design_for, load_spec
 from .envelope import Envelope, EnvelopePoint
 from .envelope import envelope as gust_envelope
 from .errors import ArgumentError, MavctlError
+from .estimator import KalmanDesign
 from .floquet import FloquetAnalysis, floquet_analysis
 from .frequency import FrequencyEvidence, frequency_evidence
 from .performance import performance_campaigns
@@ -34,6 +36,7 @@ from .plant import Plant, build_plant
 from .provenance import Provenance, provenance
 from .scenarios import (DEFAULT_SCENARIOS, GustScenario, PositionStepScenario, Scenario, TurbulenceScenario,
                         load_scenarios)
+from .sensors import SensorSet
 from .signals import FIDELITIES
 from .verify import Verification, verify
 from .vehicle import Vehicle, load_vehicle
@@ -45,6 +48,8 @@ ENVELOPE_FIDELITY = "linear"
 ENVELOPE_DURATION = 20.0
 #: the fidelities the Monte Carlo on performance runs, of those the report runs
 PERFORMANCE_FIDELITIES: tuple[str, ...] = ("linear", "averaged")
+#: the fidelities the output-feedback runs use, of those the report runs
+OUTPUT_FEEDBACK_FIDELITIES: tuple[str, ...] = ("linear", "averaged")
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,11 @@ class ControllerEvidence:
     envelope_note : why there is no envelope, or where its templates came from
     performance : a ``PerformanceMonteCarlo`` of :mod:`mavctl.performance`, or None
     performance_note : why there is none
+    output_feedback : Verification | None — the same scenarios as ``verification`` at the fidelities of
+        :data:`OUTPUT_FEEDBACK_FIDELITIES`, run on the Kalman estimate from ``ReportData.sensors``
+        (:func:`mavctl.output_feedback.output_feedback`), behind the actuators if any (None: not run)
+    output_feedback_note : why there is none (off, the controller already runs on an estimate, or the error)
+    kalman : KalmanDesign | None — the filter the output-feedback runs used
     """
 
     spec: str
@@ -75,6 +85,9 @@ class ControllerEvidence:
     envelope_note: str = ""
     performance: Any = None
     performance_note: str = ""
+    output_feedback: Verification | None = None
+    output_feedback_note: str = ""
+    kalman: KalmanDesign | None = None
 
     @property
     def passed(self) -> bool:
@@ -115,6 +128,9 @@ class ReportData:
     scenarios_source : where the scenarios came from (a path, "the shipped default scenarios", …)
     monte_carlo_samples, performance_samples : the campaign sizes asked for (0: off)
     envelope_enabled : whether the envelope was asked for
+    sensors : SensorSet | None — the sensor set of the output-feedback runs (None: none run)
+    actuators : ActuatorSet | None — the actuator model every closed-loop run used (None: ideal — commands
+        applied at once within the vehicle file's range and rate limits)
     """
 
     vehicle: Vehicle
@@ -131,6 +147,8 @@ class ReportData:
     monte_carlo_samples: int = 0
     performance_samples: int = 0
     envelope_enabled: bool = False
+    sensors: SensorSet | None = None
+    actuators: ActuatorSet | None = None
 
     @property
     def passed(self) -> bool:
