@@ -18,8 +18,10 @@ import numpy as np
 
 from .controllers.base import bryson_weights
 from .formatting import ROUNDOFF, aligned_table, fmt_eigenvalue, fmt_number, per_wingbeat, roundoff_zero
+from .signals import INPUT_UNITS
 
-__all__ = ["design_summary", "format_design"]
+__all__ = ["ESTIMATOR_KIND", "IDEAL_ACTUATORS", "actuator_lines", "closed_loop_chain", "design_summary", "estimator_lines",
+           "estimator_states", "format_design", "sensor_lines"]
 
 #: what each design model is, in a few words
 _DESIGN_MODELS = {"analytical": "A from the paper's closed forms at trim",
@@ -208,3 +210,91 @@ def format_design(controller, data: dict) -> str:
     lines += [f"{key.replace('_', ' ')}: {fmt_number(data[key], 3)}" for key in ("riccati_residual", "placement_error")
               if key in data]
     return "\n".join(lines).rstrip("\n")
+
+
+# -- sensors, estimator and actuators -----------------------------------------------------------
+
+#: what the estimator is, in a few words (mavctl.estimator, mavctl.output_feedback)
+ESTIMATOR_KIND = ("steady-state Kalman filter (python-control dlqe) on the once-per-sample ZOH plant; run as the "
+                  "time-varying recursion from a wide initial covariance")
+#: the actuator model of a closed loop without an actuator table
+IDEAL_ACTUATORS = "ideal: commands applied at once within the vehicle file's range and rate limits"
+
+
+def _deg(x: float) -> str:
+    return fmt_number(math.degrees(x), 3)
+
+
+def sensor_lines(sensors) -> list[tuple[str, str]]:
+    """(sensor, its settings) of a :class:`~mavctl.sensors.SensorSet`: rate, noise, bias, latency, dropout
+    (angles in degrees, lengths in mm); one ("sensors", "none: full state") for None."""
+    if sensors is None:
+        return [("sensors", "none: the controller sees the full state")]
+    out = []
+    g = sensors.gyro
+    if g is not None:
+        out.append(("gyro", f"{fmt_number(g.rate, 4)} Hz, noise {_deg(g.noise_density)} °/s/√Hz, bias "
+                            f"{_deg(g.bias)} °/s, walk {_deg(g.bias_random_walk)} °/s/√s"))
+    a = sensors.accelerometer
+    if a is not None:
+        out.append(("accelerometer", f"{fmt_number(a.rate, 4)} Hz, noise {fmt_number(a.noise_density, 3)} m/s²/√Hz, "
+                                     f"bias {fmt_number(a.bias, 3)} m/s², walk {fmt_number(a.bias_random_walk, 3)} "
+                                     "m/s²/√s"))
+    m = sensors.motion_capture
+    if m is not None:
+        lag = (f"{m.latency_beats} beats" if m.latency_beats is not None
+               else f"{fmt_number(m.latency_time * 1e3, 3)} ms")
+        out.append(("motion capture", f"{fmt_number(m.rate, 4)} Hz, noise {fmt_number(m.position_noise * 1e3, 3)} mm "
+                                      f"and {_deg(m.attitude_noise)}°, latency {lag}, dropout {m.dropout:.0%}"))
+    return out
+
+
+def estimator_states(kalman) -> str:
+    """The estimator's states by kind: "24 = 12 plant + 3 wind + 3 bias + 6 delay"."""
+    states = kalman.states
+    wind = sum(s.startswith("wind_") for s in states)
+    bias = sum(s.startswith("bias_") for s in states)
+    delay = sum("_lag" in s for s in states)
+    parts = [f"{len(states) - wind - bias - delay} plant"] + [f"{n} {what}" for n, what in
+                                                              ((wind, "wind"), (bias, "sensor bias"),
+                                                               (delay, "latency delay")) if n]
+    return f"{len(states)} = " + " + ".join(parts)
+
+
+def estimator_lines(kalman) -> list[tuple[str, str]]:
+    """(item, value) of a :class:`~mavctl.estimator.KalmanDesign`: kind, rate, states, each sensor's
+    sampling (every k samples, latency in samples)."""
+    if kalman is None:
+        return [("estimator", "none")]
+    mm = kalman.measurement
+    sampling = "; ".join(f"{g} every {mm.every[g]}, latency {mm.latency[g]}" for g in mm.groups)
+    return [("estimator", ESTIMATOR_KIND),
+            ("estimator rate", f"{fmt_number(1.0 / kalman.dt, 4)} Hz (every {fmt_number(kalman.dt * 1e3, 4)} ms)"),
+            ("estimator states", estimator_states(kalman)),
+            ("sensor samples", f"{sampling} (in estimator samples)")]
+
+
+def actuator_lines(actuators) -> list[tuple[str, str]]:
+    """(input, its model) of an :class:`~mavctl.actuators.ActuatorSet`: order, bandwidth, damping, rate
+    limit, deadband (in the input's SI unit); one ("actuators", :data:`IDEAL_ACTUATORS`) for None."""
+    if actuators is None:
+        return [("actuators", IDEAL_ACTUATORS)]
+    out = []
+    for a in actuators.actuators:
+        unit = INPUT_UNITS.get(a.input, "")
+        bw = (f"{fmt_number(a.bandwidth, 4)} Hz" if a.bandwidth is not None
+              else f"{fmt_number(a.bandwidth_per_beat, 4)} per beat")
+        text = f"order {a.order}, bandwidth {bw}" + (f", damping {fmt_number(a.damping, 3)}" if a.order == 2 else "")
+        text += (", no rate limit" if a.rate_limit is None else f", rate limit {fmt_number(a.rate_limit, 4)} {unit}/s")
+        text += f", deadband {fmt_number(a.deadband, 3)} {unit}"
+        out.append((a.input, text))
+    return out
+
+
+def closed_loop_chain(sensors, kalman, law: str, actuators) -> str:
+    """The closed loop in one line: sensors → estimator → law → actuators."""
+    sens = "full state" if sensors is None else f"sensors {sensors.name}"
+    est = "" if kalman is None else f" → Kalman filter at {fmt_number(1.0 / kalman.dt, 4)} Hz ({len(kalman.states)} states)"
+    act = "ideal actuators" if actuators is None else \
+        "actuators on " + ", ".join(a.input for a in actuators.actuators)
+    return f"{sens}{est} → {law} → {act}"

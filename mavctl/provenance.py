@@ -2,7 +2,8 @@
 
 A :class:`Provenance` holds the mavctl version, the Python version and the versions of the
 numerical dependencies (:data:`DEPENDENCIES`), a SHA-256 of each input file (vehicle,
-controller specs, scenarios, perturbation table), the command line (``sys.argv`` when run from
+controller specs, scenarios, perturbation table, sensor and actuator files — roles
+:data:`SENSORS_ROLE`, :data:`ACTUATORS_ROLE`), the command line (``sys.argv`` when run from
 the ``mavctl`` command, :data:`PYTHON_API` otherwise) and the random seeds.  The report prints
 it; any JSON output can carry :meth:`Provenance.to_dict`.  Light imports only: nothing of the
 pipeline.
@@ -20,13 +21,16 @@ from typing import Any, Iterable, Mapping, Protocol
 
 from . import __version__
 
-__all__ = ["DEPENDENCIES", "PYTHON_API", "InputFile", "Provenance", "cli_command_line", "dependency_versions",
-           "file_sha256", "provenance"]
+__all__ = ["ACTUATORS_ROLE", "DEPENDENCIES", "PYTHON_API", "SENSORS_ROLE", "InputFile", "Provenance", "cli_command_line",
+           "dependency_versions", "file_sha256", "provenance"]
 
 #: the distributions whose versions a result depends on (python-control is ``control``)
 DEPENDENCIES: tuple[str, ...] = ("numpy", "scipy", "control", "casadi", "osqp", "matplotlib")
 #: the command line of a result computed by calling the library from Python
 PYTHON_API = "python API"
+#: the roles of the sensor and actuator files among a result's inputs
+SENSORS_ROLE = "sensors"
+ACTUATORS_ROLE = "actuators"
 
 
 class _Readable(Protocol):  # a Path, or an importlib.resources Traversable (a bundled data file)
@@ -60,6 +64,10 @@ class Provenance:
     inputs: tuple[InputFile, ...]
     command_line: str
     seeds: tuple[tuple[str, int], ...]
+
+    def input_file(self, role: str) -> InputFile | None:
+        """The first input of ``role`` (e.g. :data:`SENSORS_ROLE`), None when there is none."""
+        return next((f for f in self.inputs if f.role == role), None)
 
     def to_dict(self) -> dict[str, Any]:
         return {"mavctl_version": self.mavctl_version, "python_version": self.python_version,
