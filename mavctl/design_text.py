@@ -215,8 +215,7 @@ def format_design(controller, data: dict) -> str:
 # -- sensors, estimator and actuators -----------------------------------------------------------
 
 #: what the estimator is, in a few words (mavctl.estimator, mavctl.output_feedback)
-ESTIMATOR_KIND = ("steady-state Kalman filter (python-control dlqe) on the once-per-sample ZOH plant; run as the "
-                  "time-varying recursion from a wide initial covariance")
+ESTIMATOR_KIND = "steady-state Kalman filter (dlqe) on the ZOH plant, time-varying from a wide initial covariance"
 #: the actuator model of a closed loop without an actuator table
 IDEAL_ACTUATORS = "ideal: commands applied at once within the vehicle file's range and rate limits"
 

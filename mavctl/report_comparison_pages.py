@@ -1,18 +1,22 @@
 """The report's comparison pages: the controllers side by side (gust-tolerance envelope curve and
-table, step response, input use, margins, Monte Carlo, solve time), the Monte Carlo on
-performance of each controller, and the provenance block."""
+table, step response, input use, margins, Monte Carlo, solve time; full-state against output
+feedback when the sensors were run), the Monte Carlo on performance of each controller, and the
+provenance block (with the sensor, estimator and actuator settings)."""
 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
+from .design_text import actuator_lines, estimator_lines, sensor_lines
 from .envelope import DURATIONS
 from .evidence import ENVELOPE_DURATION, ENVELOPE_FIDELITY, ControllerEvidence, ReportData
-from .formatting import fmt_number
+from .formatting import fmt_number, passed_count
+from .provenance import SENSORS_ROLE
 from .report_layout import CONTENT_TOP, page, table, wrap
-from .scenario_kinds import PositionStepScenario
+from .scenario_kinds import GustScenario, PositionStepScenario, TurbulenceScenario
 
 _MAX_ROWS = 44
 #: the columns of :func:`comparison_rows`
@@ -58,6 +62,80 @@ def comparison_rows(d: ReportData) -> list[list[str]]:
                      f"{ver.monte_carlo.fraction_stable:.1%}" if ver.monte_carlo else "–",
                      "–" if perf is None else f"{perf:.1%}", fmt_number(c.step_time_us, 3)])
     return rows
+
+
+# -- full state against output feedback -------------------------------------------------------
+
+def _first(d: ReportData, kind: type, preferred: str) -> str | None:
+    names = [x.name for x in d.scenarios]
+    if preferred in names:
+        return preferred
+    return next((x.name for x in d.scenarios if type(x) is kind), None)
+
+
+def output_feedback_columns(d: ReportData) -> list[tuple[str, str, Callable]]:
+    """(header, scenario, metric of a run's Metrics) of the full-state vs output-feedback table: the
+    position step's settling, the gust's and the turbulence's peak attitude, the turbulence's peak position."""
+    step, gust = _step_scenario(d), _first(d, GustScenario, "gust_head_on")
+    turb = _first(d, TurbulenceScenario, "turbulence")
+    cols = [(f"{step} settle [beats]", step, lambda m: m.settling_beats),
+            (f"{gust} peak att. [°]", gust, lambda m: math.degrees(m.peak_attitude)),
+            (f"{turb} peak att. [°]", turb, lambda m: math.degrees(m.peak_attitude)),
+            (f"{turb} peak pos. [mm]", turb, lambda m: 1e3 * m.peak_position_deviation)]
+    return [c for c in cols if c[1] is not None]
+
+
+def full_vs_output_cell(full: float | None, output: float | None) -> str:
+    """"full / output (difference)", three significant figures each ("–" for a missing value)."""
+    text = f"{fmt_number(full, 3)} / {fmt_number(output, 3)}"
+    ok = full is not None and output is not None and math.isfinite(full) and math.isfinite(output)
+    return text + (f" ({output - full:+.3g})" if ok else "")
+
+
+def output_feedback_rows(d: ReportData) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of full-state against output-feedback numbers, a row per controller and fidelity run
+    both ways (empty rows: no output feedback run)."""
+    cols = output_feedback_columns(d)
+    rows = []
+    for c in d.controllers:
+        if c.verification is None or c.output_feedback is None:
+            continue
+        full = {(r.scenario, r.fidelity): r for r in c.verification.runs}
+        out = {(r.scenario, r.fidelity): r for r in c.output_feedback.runs}
+        for f in dict.fromkeys(r.fidelity for r in c.output_feedback.runs):
+            row = [c.name, f]
+            for _, scen, metric in cols:
+                a, b = full.get((scen, f)), out.get((scen, f))
+                row.append(full_vs_output_cell(metric(a.metrics) if a else None, metric(b.metrics) if b else None))
+            row.append(f"{passed_count([r for r in c.verification.runs if r.fidelity == f])} / "
+                       f"{passed_count([r for r in c.output_feedback.runs if r.fidelity == f])}")
+            rows.append(row)
+    return ["controller", "fidelity"] + [h for h, _, _ in cols] + ["passed"], rows
+
+
+def no_output_feedback_reason(d: ReportData, c: ControllerEvidence | None = None) -> str:
+    """Why ``c`` (None: every controller) was not run on output feedback: its note(s), else "no sensor set given"."""
+    notes = sorted({x.output_feedback_note for x in ([c] if c is not None else d.controllers)
+                    if x.output_feedback_note})
+    return "; ".join(notes) if notes else "no sensor set given"
+
+
+def output_feedback_note(d: ReportData) -> str:
+    """"Output feedback: not run — why." when no controller was run on output feedback (else empty)."""
+    if any(c.output_feedback is not None for c in d.controllers):
+        return ""
+    return f"Output feedback: not run — {no_output_feedback_reason(d)}."
+
+
+def _output_feedback_table(fig, d: ReportData, top: float) -> None:
+    header, rows = output_feedback_rows(d)
+    height = 0.02 * (len(rows) + 1) + 0.01
+    table(fig.add_axes([0.03, top - height, 0.94, height]), rows, header, fontsize=7,
+          title=f"Full state / output feedback (sensors {d.sensors.name if d.sensors else '?'}), and the difference")
+    fig.text(0.05, top - height - 0.015, wrap(
+        "Each cell: full state / output feedback (output − full). Output feedback: the same law on the Kalman "
+        "estimate from the sensors (page “output feedback” of each controller); passed: runs passed at that "
+        "fidelity.", 125), fontsize=7, va="top")
 
 
 def _envelope_curves(ax, d: ReportData) -> bool:
@@ -110,18 +188,24 @@ def comparison_page(plt, d: ReportData):
     fig = page(plt, "Comparison of the controllers",
                f"{d.vehicle.label or d.vehicle.name}; envelope: the largest peak of a 1-cosine gust whose run still "
                "passes its scenario's criteria (bisection to 2%); " + "; ".join(sorted(notes)))
-    ax = fig.add_axes([0.12, 0.61, 0.74, 0.25])
-    _envelope_curves(ax, d)
-    _direction_bars(fig.add_axes([0.12, 0.32, 0.74, 0.2]), d)
+    of_rows = output_feedback_rows(d)[1]
     rows = comparison_rows(d)
     height = 0.022 * (len(rows) + 1) + 0.01
-    table(fig.add_axes([0.03, 0.24 - height, 0.94, height]), rows, COMPARISON_HEADER, fontsize=7,
+    # the side-by-side table's top: with output feedback, its table (a row per controller and fidelity)
+    # goes below it and the plots above shrink to the room left
+    top = 0.24 if not of_rows else 0.06 + 0.02 * (len(of_rows) + 1) + 0.01 + 0.06 + height + 0.07
+    k = (0.86 - top - 0.08) / 0.54
+    _envelope_curves(fig.add_axes([0.12, 0.86 - 0.25 * k, 0.74, 0.25 * k]), d)
+    _direction_bars(fig.add_axes([0.12, top + 0.08, 0.74, 0.2 * k]), d)
+    table(fig.add_axes([0.03, top - height, 0.94, height]), rows, COMPARISON_HEADER, fontsize=7,
           title="Side by side")
     text = (f"Step columns: {step or 'no position step'} at the {fid} fidelity (settling from the onset). Peak input: "
             "the largest applied input ÷ its limit over every run. MC stable: share of the eigenvalue Monte Carlo's "
             "samples stable; MC perf. pass: share of the performance Monte Carlo's samples passing every criterion. "
-            "Step: median wall time of one controller step on this machine.")
-    fig.text(0.05, 0.24 - height - 0.02, wrap(text, 125), fontsize=7, va="top")
+            "Step: median wall time of one controller step on this machine. " + output_feedback_note(d))
+    fig.text(0.05, top - height - 0.02, wrap(text, 125), fontsize=7, va="top")
+    if of_rows:
+        _output_feedback_table(fig, d, top - height - 0.08)
     return fig
 
 
@@ -165,8 +249,44 @@ def _short(path: str, width: int = 48) -> str:
     return path if len(path) <= width else "…" + path[-(width - 1):]
 
 
-def provenance_block(fig, p, top: float) -> None:
-    """The provenance (versions, input-file hashes, command line, seeds) from ``top`` down."""
+def settings_lines(d: ReportData) -> list[str]:
+    """The sensor set (name, source, file and hash), the estimator (kind, rate, states) of each controller
+    run on one, and the actuator model, as the provenance block prints them."""
+    s = d.sensors
+    if s is None:
+        sens = "Sensors: none — the controllers see the full state; " + (output_feedback_note(d) or
+                                                                        "Output feedback: not run.")
+    else:
+        f = d.provenance.input_file(SENSORS_ROLE) if d.provenance is not None else None
+        where = f"file {_short(f.path)} (SHA-256 {f.sha256[:16]}…)" if f is not None and f.sha256 else \
+            "not from a file"
+        sens = (f"Sensors: {s.name}" + (f" ({s.source})" if s.source else "") + f"; {where}. "
+                + "; ".join(f"{k} {v}" for k, v in sensor_lines(s)) + ".")
+    by_text: dict[str, list[str]] = {}
+    for c in d.controllers:
+        if c.kalman is not None:
+            text = "; ".join(v for _, v in estimator_lines(c.kalman)[1:3])
+            by_text.setdefault(text, []).append(c.name)
+    est = ("Estimator: " + estimator_lines(None)[0][1] if not by_text else
+           f"Estimator: {estimator_lines(next(c.kalman for c in d.controllers if c.kalman is not None))[0][1]}; "
+           + "; ".join(f"{', '.join(names)}: {text}" for text, names in by_text.items()) + ".")
+    act = "Actuators: " + "; ".join(v if k == "actuators" else f"{k} {v}" for k, v in actuator_lines(d.actuators))
+    return [sens, est, act]
+
+
+def _provenance_text(p, settings) -> str:
+    seeds = "; ".join(f"{k} {v}" for k, v in p.seeds) or "none"
+    return wrap("\n".join([f"Command line: {p.command_line}", f"Seeds: {seeds}", *settings]), 125)
+
+
+def provenance_height(p, settings: list[str] = ()) -> float:
+    """The height of :func:`provenance_block` (figure coordinates, from its ``top``)."""
+    return 0.04 + 0.02 + 0.018 * (len(p.inputs) + 1) + 0.025 + 0.0115 * (_provenance_text(p, settings).count("\n") + 1)
+
+
+def provenance_block(fig, p, top: float, settings: list[str] = ()) -> None:
+    """The provenance (versions, input-file hashes, command line, seeds, then the ``settings`` lines:
+    sensors, estimator, actuators) from ``top`` down."""
     fig.text(0.07, top + 0.012, "Provenance", fontsize=9.5, weight="bold")
     versions = [["mavctl", p.mavctl_version], ["python", p.python_version]] + [list(x) for x in p.dependencies]
     names = [x[0] for x in versions]
@@ -174,8 +294,6 @@ def provenance_block(fig, p, top: float) -> None:
     table(fig.add_axes([0.07, top - h1, 0.86, h1]), [[x[1] for x in versions]], names, fontsize=7.5)
     files = [[f.role, _short(f.path), f.sha256 or "– (not a file)"] for f in p.inputs]
     top2 = top - h1 - 0.02
-    h2 = 0.02 * (len(files) + 1)
+    h2 = 0.018 * (len(files) + 1)
     table(fig.add_axes([0.07, top2 - h2, 0.86, h2]), files, ["input", "path", "SHA-256"], fontsize=6.5)
-    seeds = "; ".join(f"{k} {v}" for k, v in p.seeds) or "none"
-    fig.text(0.07, top2 - h2 - 0.025, wrap(f"Command line: {p.command_line}\nSeeds: {seeds}", 120), fontsize=7.5,
-             va="top")
+    fig.text(0.07, top2 - h2 - 0.025, _provenance_text(p, settings), fontsize=7, va="top")

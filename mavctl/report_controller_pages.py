@@ -1,5 +1,7 @@
 """The report's pages per controller: spec, gains and poles; step and gust responses; inputs
-against their limits; frequency-domain evidence; verdicts and metrics; Monte Carlo on performance."""
+against their limits; frequency-domain evidence; verdicts and metrics (with the closed loop's
+sensors → estimator → law → actuators); output feedback beside full state (when run); Monte Carlo
+on performance."""
 
 from __future__ import annotations
 
@@ -7,9 +9,10 @@ import math
 
 import numpy as np
 
+from .design_text import actuator_lines, closed_loop_chain, estimator_lines, sensor_lines
 from .evidence import ControllerEvidence, ReportData
 from .formatting import fmt_number, fmt_si, per_wingbeat, runs_by_scenario
-from .report_comparison_pages import performance_page
+from .report_comparison_pages import full_vs_output_cell, no_output_feedback_reason, performance_page
 from .report_frequency_pages import frequency_page
 from .report_layout import CONTENT_TOP, page, table, wrap
 from .report_pages import pole_map
@@ -162,6 +165,9 @@ def _evidence_page(plt, d: ReportData, c: ControllerEvidence):
             f"{fmt_number(mc.worst, 4)}.") if mc else "Eigenvalue Monte Carlo: not run."
     if c.step_time_us is not None:
         text += f"  Median controller step: {fmt_number(c.step_time_us, 3)} µs ({c.step_time_scenario}, linear)."
+    text += f"\nClosed loop of these runs: {closed_loop_chain(None, None, c.name, d.actuators)}. " + (
+        "Output feedback: page “output feedback”." if c.output_feedback is not None else
+        f"Output feedback: not run — {no_output_feedback_reason(d, c)}.")
     fig.text(0.05, CONTENT_TOP, wrap(text, 125), fontsize=8, va="top")
     n_fail = min(len(fails), 12)
     height = min(0.018 * (len(rows) + 1) + 0.02, CONTENT_TOP - 0.1 - 0.014 * n_fail)
@@ -175,15 +181,78 @@ def _evidence_page(plt, d: ReportData, c: ControllerEvidence):
     return fig
 
 
+def settings_rows(d: ReportData, c: ControllerEvidence) -> list[list[str]]:
+    """(stage, item, settings) of the closed loop run on output feedback: sensors → estimator → law → actuators."""
+    s = d.sensors
+    rows = [["sensors", "set", s.name + (f" ({s.source})" if s.source else "")]] if s is not None else []
+    rows += [["sensors", k, v] for k, v in sensor_lines(s)]
+    rows += [["estimator", k.replace("estimator ", ""), v] for k, v in estimator_lines(c.kalman)]
+    ctl = c.controller
+    rate = f"every {ctl.sample_wingbeats} wingbeat(s)" if ctl.dt else "once per wingbeat"
+    rows.append(["law", c.name, f"{ctl.kind}, {rate}, on the estimate's 12 plant states"])
+    rows += [["actuators", k if k != "actuators" else "model", v] for k, v in actuator_lines(d.actuators)]
+    return rows
+
+
+def _verdict(r) -> str:
+    if r is None:
+        return "–"
+    return "pass" if r.passed else "FAIL: " + ", ".join(dict.fromkeys(f.criterion for f in r.failures))
+
+
+def output_feedback_verdict_rows(c: ControllerEvidence) -> list[list[str]]:
+    """(scenario, fidelity, full-state verdict, output-feedback verdict, peak attitude and settling full /
+    output) of each output-feedback run; a failing verdict names its criteria."""
+    full = {(r.scenario, r.fidelity): r for r in c.verification.runs}
+    rows = []
+    for r in c.output_feedback.runs:
+        a = full.get((r.scenario, r.fidelity))
+        rows.append([r.scenario, r.fidelity, _verdict(a), _verdict(r),
+                     full_vs_output_cell(math.degrees(a.metrics.peak_attitude) if a else None,
+                                         math.degrees(r.metrics.peak_attitude)),
+                     full_vs_output_cell(a.metrics.settling_beats if a else None, r.metrics.settling_beats)])
+    return rows
+
+
+def _output_feedback_page(plt, d: ReportData, c: ControllerEvidence):
+    of = c.output_feedback
+    fids = ", ".join(dict.fromkeys(r.fidelity for r in of.runs))
+    fig = page(plt, f"Controller '{c.name}': output feedback — {'PASS' if of.passed else 'FAIL'}",
+               f"the same scenarios with the law on the Kalman estimate from the sensors, at the {fids} "
+               f"fidelit{'y' if ',' not in fids else 'ies'}, beside the full-state runs; the closed loop: "
+               + closed_loop_chain(d.sensors, c.kalman, c.name, d.actuators))
+    rows = settings_rows(d, c)
+    height = 0.018 * (len(rows) + 1) + 0.01
+    top = CONTENT_TOP - height
+    table(fig.add_axes([0.03, top, 0.94, height]), rows, ["stage", "item", "settings"], fontsize=7,
+          col_widths=[0.1, 0.14, 0.76], title="Sensors → estimator → law → actuators", row_scale=1.1)
+    rows = output_feedback_verdict_rows(c)
+    fails = [f"• {r.scenario} [{r.fidelity}]: " + "; ".join(str(x) for x in r.failures) for r in of.runs
+             if not r.passed]
+    n_fail = min(len(fails), 10)
+    h2 = min(0.018 * (len(rows) + 1) + 0.01, top - 0.13 - 0.014 * n_fail)
+    top -= 0.05
+    table(fig.add_axes([0.03, top - h2, 0.94, h2]), rows,
+          ["scenario", "fidelity", "full state", "output feedback", "peak att. [°] full / output (Δ)",
+           "settle [beats] full / output (Δ)"], fontsize=7, row_scale=1.1,
+          title="Verdicts and metrics: full state against output feedback")
+    if fails:
+        fig.text(0.05, top - h2 - 0.02, wrap("Output-feedback failures:\n" + "\n".join(fails[:10]), 125),
+                 fontsize=7, va="top", color="tab:red")
+    return fig
+
+
 def controller_pages(plt, d: ReportData, c: ControllerEvidence) -> list:
     """The controller's pages: one when its design failed, else spec and gains, responses, inputs,
-    frequency domain, verdicts, and (when run) the Monte Carlo on performance."""
+    frequency domain, verdicts, and (when run) output feedback and the Monte Carlo on performance."""
     if c.controller is None:
         return [_failed_page(plt, c)]
     pages = [_gains_page(plt, d, c), _responses_page(plt, d, c), inputs_page(plt, d, c)]
     if c.frequency is not None:
         pages.append(frequency_page(plt, d, c))
     pages.append(_evidence_page(plt, d, c))
+    if c.output_feedback is not None:
+        pages.append(_output_feedback_page(plt, d, c))
     if c.performance is not None:
         pages.append(performance_page(plt, d, c))
     return pages

@@ -19,8 +19,9 @@ from .evidence import ReportData
 from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed_count
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
-from .report_comparison_pages import COMPARISON_HEADER, comparison_rows, provenance_block
-from .report_layout import CONTENT_TOP, page, table, wrap
+from .report_comparison_pages import (COMPARISON_HEADER, comparison_rows, provenance_block, provenance_height,
+                                      settings_lines)
+from .report_layout import CONTENT_TOP, FOOTER_TOP, page, table, wrap
 from .signals import MODE_NAMES, STATES
 
 # -- layout helpers ---------------------------------------------------------------------------
@@ -148,8 +149,10 @@ def summary_page(plt, d: ReportData):
     height = 0.022 * (len(rows) + 1)
     table(fig.add_axes([0.07, top - height, 0.86, height]), rows, COMPARISON_HEADER, fontsize=7,
           title="Side by side (page “Comparison of the controllers”)")
-    if d.provenance is not None:
-        provenance_block(fig, d.provenance, min(top - height - 0.06, 0.36))
+    if d.provenance is not None:  # as high as it needs to end above the footer, below the table
+        settings = settings_lines(d)
+        need = provenance_height(d.provenance, settings) + FOOTER_TOP + 0.01
+        provenance_block(fig, d.provenance, min(top - height - 0.06, max(0.36, need)), settings)
     return fig
 
 
