@@ -67,8 +67,19 @@ def _controller_lines(d: ReportData) -> list[str]:
         text = f"• {c.spec}: {'passes' if c.passed else 'FAILS'} {passed_count(runs)} closed-loop runs"
         if fails:
             text += " — failed: " + ", ".join(fails[:6]) + (" …" if len(fails) > 6 else "")
-        lines.append(text)
+        lines.append(text + _output_feedback_text(d, c))
     return lines
+
+
+def _output_feedback_text(d: ReportData, c) -> str:
+    """"; on output feedback (sensors): passes/FAILS k/n — failed: …" (empty when it was not run)."""
+    of = c.output_feedback
+    if of is None:
+        return ""
+    fails = [f"{r.scenario} [{r.fidelity}]" for r in of.runs if not r.passed]
+    return (f"; on output feedback ({d.sensors.name if d.sensors else 'sensors'}): "
+            f"{'passes' if of.passed else 'FAILS'} {passed_count(of.runs)}"
+            + (" — failed: " + ", ".join(fails[:4]) + (" …" if len(fails) > 4 else "") if fails else ""))
 
 
 def _facts(d: ReportData) -> list[str]:
