@@ -129,8 +129,8 @@ def output_feedback_note(d: ReportData) -> str:
 
 def _output_feedback_table(fig, d: ReportData, top: float) -> None:
     header, rows = output_feedback_rows(d)
-    height = 0.02 * (len(rows) + 1) + 0.01
-    table(fig.add_axes([0.03, top - height, 0.94, height]), rows, header, fontsize=7,
+    height = 0.018 * (len(rows) + 1) + 0.01
+    table(fig.add_axes([0.03, top - height, 0.94, height]), rows, header, fontsize=7, row_scale=1.1,
           title=f"Full state / output feedback (sensors {d.sensors.name if d.sensors else '?'}), and the difference")
     fig.text(0.05, top - height - 0.015, wrap(
         "Each cell: full state / output feedback (output − full). Output feedback: the same law on the Kalman "
@@ -193,8 +193,8 @@ def comparison_page(plt, d: ReportData):
     height = 0.022 * (len(rows) + 1) + 0.01
     # the side-by-side table's top: with output feedback, its table (a row per controller and fidelity)
     # goes below it and the plots above shrink to the room left
-    top = 0.24 if not of_rows else 0.06 + 0.02 * (len(of_rows) + 1) + 0.01 + 0.06 + height + 0.07
-    k = (0.86 - top - 0.08) / 0.54
+    top = 0.24 if not of_rows else 0.06 + 0.018 * (len(of_rows) + 1) + 0.01 + 0.06 + height + 0.07
+    k = (0.86 - top - 0.17) / 0.45   # the plots' share of their full size (1 without output feedback)
     _envelope_curves(fig.add_axes([0.12, 0.86 - 0.25 * k, 0.74, 0.25 * k]), d)
     _direction_bars(fig.add_axes([0.12, top + 0.08, 0.74, 0.2 * k]), d)
     table(fig.add_axes([0.03, top - height, 0.94, height]), rows, COMPARISON_HEADER, fontsize=7,

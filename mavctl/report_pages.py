@@ -156,14 +156,17 @@ def summary_page(plt, d: ReportData):
     table(fig.add_axes([0.07, top - height, 0.86, height]), rows, header, fontsize=8.5,
           title="Closed-loop runs passed (scenario × fidelity), margins, Monte Carlo")
     top -= height + 0.05
+    settings = settings_lines(d) if d.provenance is not None else []
+    # the provenance block ends above the footer; the side-by-side table (the comparison page's) gives way to it
+    need = provenance_height(d.provenance, settings) + FOOTER_TOP + 0.01 if d.provenance is not None else 0.0
     rows = comparison_rows(d)
     height = 0.022 * (len(rows) + 1)
-    table(fig.add_axes([0.07, top - height, 0.86, height]), rows, COMPARISON_HEADER, fontsize=7,
-          title="Side by side (page “Comparison of the controllers”)")
-    if d.provenance is not None:  # as high as it needs to end above the footer, below the table
-        settings = settings_lines(d)
-        need = provenance_height(d.provenance, settings) + FOOTER_TOP + 0.01
-        provenance_block(fig, d.provenance, min(top - height - 0.06, max(0.36, need)), settings)
+    if top - height - 0.06 >= need:
+        table(fig.add_axes([0.07, top - height, 0.86, height]), rows, COMPARISON_HEADER, fontsize=7,
+              title="Side by side (page “Comparison of the controllers”)")
+        top -= height
+    if d.provenance is not None:
+        provenance_block(fig, d.provenance, min(top - 0.06, max(0.36, need)), settings)
     return fig
 
 
