@@ -20,8 +20,8 @@ from .controllers.base import bryson_weights
 from .formatting import ROUNDOFF, aligned_table, fmt_eigenvalue, fmt_number, per_wingbeat, roundoff_zero
 from .signals import INPUT_UNITS
 
-__all__ = ["ESTIMATOR_KIND", "IDEAL_ACTUATORS", "actuator_lines", "closed_loop_chain", "design_summary", "estimator_lines",
-           "estimator_states", "format_design", "sensor_lines"]
+__all__ = ["ESTIMATOR_KIND", "IDEAL_ACTUATORS", "actuator_lines", "closed_loop_chain", "design_summary",
+           "estimator_lines", "estimator_states", "format_design", "sensor_lines"]
 
 #: what each design model is, in a few words
 _DESIGN_MODELS = {"analytical": "A from the paper's closed forms at trim",
@@ -293,7 +293,8 @@ def actuator_lines(actuators) -> list[tuple[str, str]]:
 def closed_loop_chain(sensors, kalman, law: str, actuators) -> str:
     """The closed loop in one line: sensors → estimator → law → actuators."""
     sens = "full state" if sensors is None else f"sensors {sensors.name}"
-    est = "" if kalman is None else f" → Kalman filter at {fmt_number(1.0 / kalman.dt, 4)} Hz ({len(kalman.states)} states)"
+    est = "" if kalman is None else \
+        f" → Kalman filter at {fmt_number(1.0 / kalman.dt, 4)} Hz ({len(kalman.states)} states)"
     act = "ideal actuators" if actuators is None else \
         "actuators on " + ", ".join(a.input for a in actuators.actuators)
     return f"{sens}{est} → {law} → {act}"

@@ -21,8 +21,8 @@ from typing import Any, Iterable, Mapping, Protocol
 
 from . import __version__
 
-__all__ = ["ACTUATORS_ROLE", "DEPENDENCIES", "PYTHON_API", "SENSORS_ROLE", "InputFile", "Provenance", "cli_command_line",
-           "dependency_versions", "file_sha256", "provenance"]
+__all__ = ["ACTUATORS_ROLE", "DEPENDENCIES", "PYTHON_API", "SENSORS_ROLE", "InputFile", "Provenance",
+           "cli_command_line", "dependency_versions", "file_sha256", "provenance"]
 
 #: the distributions whose versions a result depends on (python-control is ``control``)
 DEPENDENCIES: tuple[str, ...] = ("numpy", "scipy", "control", "casadi", "osqp", "matplotlib")

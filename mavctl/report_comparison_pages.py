@@ -79,10 +79,16 @@ def output_feedback_columns(d: ReportData) -> list[tuple[str, str, Callable]]:
     step, gust = _step_scenario(d), _first(d, GustScenario, "gust_head_on")
     turb = _first(d, TurbulenceScenario, "turbulence")
     cols = [(f"{step} settle [beats]", step, lambda m: m.settling_beats),
-            (f"{gust} peak att. [°]", gust, lambda m: math.degrees(m.peak_attitude)),
-            (f"{turb} peak att. [°]", turb, lambda m: math.degrees(m.peak_attitude)),
+            (f"{gust} peak att. [°]", gust, peak_attitude_deg),
+            (f"{turb} peak att. [°]", turb, peak_attitude_deg),
             (f"{turb} peak pos. [mm]", turb, lambda m: 1e3 * m.peak_position_deviation)]
     return [c for c in cols if c[1] is not None]
+
+
+def peak_attitude_deg(m) -> float:
+    """A run's peak attitude [deg], round-off (below 1e-9°) shown as 0."""
+    deg = math.degrees(m.peak_attitude)
+    return deg if not math.isfinite(deg) or abs(deg) > 1e-9 else 0.0
 
 
 def full_vs_output_cell(full: float | None, output: float | None) -> str:

@@ -12,7 +12,7 @@ import numpy as np
 from .design_text import actuator_lines, closed_loop_chain, estimator_lines, sensor_lines
 from .evidence import ControllerEvidence, ReportData
 from .formatting import fmt_number, fmt_si, per_wingbeat, runs_by_scenario
-from .report_comparison_pages import full_vs_output_cell, no_output_feedback_reason, performance_page
+from .report_comparison_pages import full_vs_output_cell, no_output_feedback_reason, peak_attitude_deg, performance_page
 from .report_frequency_pages import frequency_page
 from .report_layout import CONTENT_TOP, page, table, wrap
 from .report_pages import pole_map
@@ -136,8 +136,8 @@ def _metric_rows(d: ReportData, ver) -> list[list[str]]:
             if r is None:
                 continue
             m = r.metrics
-            deg = math.degrees(m.peak_attitude)
-            att = "∞" if not math.isfinite(deg) else f"{fmt_number(deg if abs(deg) > 1e-9 else 0.0, 3)}°"
+            deg = peak_attitude_deg(m)
+            att = "∞" if not math.isfinite(deg) else f"{fmt_number(deg, 3)}°"
             settle = "–" if m.settling_beats is None else fmt_number(m.settling_beats, 3)
             cmp = comp.get(nme)
             rows.append([nme, f, "pass" if r.passed else "FAIL", att, settle, _pct(m.overshoot), _pct(m.peak_input),
@@ -182,7 +182,7 @@ def _evidence_page(plt, d: ReportData, c: ControllerEvidence):
 
 
 def settings_rows(d: ReportData, c: ControllerEvidence) -> list[list[str]]:
-    """(stage, item, settings) of the closed loop run on output feedback: sensors → estimator → law → actuators."""
+    """(stage, item, settings) of the closed loop on output feedback: sensors → estimator → law → actuators."""
     s = d.sensors
     rows = [["sensors", "set", s.name + (f" ({s.source})" if s.source else "")]] if s is not None else []
     rows += [["sensors", k, v] for k, v in sensor_lines(s)]
@@ -208,8 +208,7 @@ def output_feedback_verdict_rows(c: ControllerEvidence) -> list[list[str]]:
     for r in c.output_feedback.runs:
         a = full.get((r.scenario, r.fidelity))
         rows.append([r.scenario, r.fidelity, _verdict(a), _verdict(r),
-                     full_vs_output_cell(math.degrees(a.metrics.peak_attitude) if a else None,
-                                         math.degrees(r.metrics.peak_attitude)),
+                     full_vs_output_cell(peak_attitude_deg(a.metrics) if a else None, peak_attitude_deg(r.metrics)),
                      full_vs_output_cell(a.metrics.settling_beats if a else None, r.metrics.settling_beats)])
     return rows
 
@@ -229,7 +228,7 @@ def _output_feedback_page(plt, d: ReportData, c: ControllerEvidence):
     rows = output_feedback_verdict_rows(c)
     fails = [f"• {r.scenario} [{r.fidelity}]: " + "; ".join(str(x) for x in r.failures) for r in of.runs
              if not r.passed]
-    n_fail = min(len(fails), 10)
+    n_fail = min(len(fails), 11)
     h2 = min(0.018 * (len(rows) + 1) + 0.01, top - 0.13 - 0.014 * n_fail)
     top -= 0.05
     table(fig.add_axes([0.03, top - h2, 0.94, h2]), rows,
@@ -237,7 +236,9 @@ def _output_feedback_page(plt, d: ReportData, c: ControllerEvidence):
            "settle [beats] full / output (Δ)"], fontsize=7, row_scale=1.1,
           title="Verdicts and metrics: full state against output feedback")
     if fails:
-        fig.text(0.05, top - h2 - 0.02, wrap("Output-feedback failures:\n" + "\n".join(fails[:10]), 125),
+        more = f"\n… and {len(fails) - 10} more (mavctl verify … --sensors FILE --json has them all)" \
+            if len(fails) > 10 else ""
+        fig.text(0.05, top - h2 - 0.02, wrap("Output-feedback failures:\n" + "\n".join(fails[:10]) + more, 125),
                  fontsize=7, va="top", color="tab:red")
     return fig
 

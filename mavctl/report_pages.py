@@ -72,13 +72,13 @@ def _controller_lines(d: ReportData) -> list[str]:
 
 
 def _output_feedback_text(d: ReportData, c) -> str:
-    """"; on output feedback (sensors): passes/FAILS k/n — failed: …" (empty when it was not run)."""
+    """"; on output feedback (sensors): passes k/n" or "FAILS (passes k/n) — failed: …" (empty: not run)."""
     of = c.output_feedback
     if of is None:
         return ""
     fails = [f"{r.scenario} [{r.fidelity}]" for r in of.runs if not r.passed]
     return (f"; on output feedback ({d.sensors.name if d.sensors else 'sensors'}): "
-            f"{'passes' if of.passed else 'FAILS'} {passed_count(of.runs)}"
+            + (f"passes {passed_count(of.runs)}" if of.passed else f"FAILS (passes {passed_count(of.runs)})")
             + (" — failed: " + ", ".join(fails[:4]) + (" …" if len(fails) > 4 else "") if fails else ""))
 
 

@@ -113,8 +113,8 @@ def test_provenance_names_sensors_estimator_and_actuators(hardware, hardware_pag
 
 def test_summary_names_the_output_feedback_failure(hardware_pages):
     first = _flat(hardware_pages[0])
-    assert "lqr: passes 2/2 closed-loop runs; on output feedback (mocap_gyro): FAILS 1/2 — failed: step_x [linear]" \
-        in first
+    assert ("lqr: passes 2/2 closed-loop runs; on output feedback (mocap_gyro): FAILS (passes 1/2) — failed: "
+            "step_x [linear]") in first
 
 
 def test_controller_page_holds_the_settings_and_both_verdicts(hardware, hardware_pages):
@@ -173,11 +173,10 @@ def test_the_reason_for_no_output_feedback_is_the_evidence_note(plain):
 
 
 def test_pages_with_output_feedback_have_no_layout_problem(hardware):
+    """The pages as the layout test checks them (its fonts), now with the output-feedback table and page."""
+    found = {}
     with matplotlib.rc_context({"font.size": 9, "axes.titlesize": 10, "figure.max_open_warning": 0}):
-        figs = figures(plt, hardware)
-        try:
-            problems = {i: layout_problems(f) for i, f in enumerate(figs, 1)}
-        finally:
-            for f in figs:
-                plt.close(f)
-    assert {k: v for k, v in problems.items() if v} == {}
+        for number, fig in enumerate(figures(plt, hardware), 1):
+            found[number] = layout_problems(fig)
+            plt.close(fig)
+    assert not any(found.values()), {k: v for k, v in found.items() if v}
