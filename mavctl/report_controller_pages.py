@@ -188,7 +188,8 @@ def settings_rows(d: ReportData, c: ControllerEvidence) -> list[list[str]]:
     rows += [["sensors", k, v] for k, v in sensor_lines(s)]
     rows += [["estimator", k.replace("estimator ", ""), v] for k, v in estimator_lines(c.kalman)]
     ctl = c.controller
-    rate = f"every {ctl.sample_wingbeats} wingbeat(s)" if ctl.dt else "once per wingbeat"
+    n = ctl.sample_wingbeats
+    rate = f"every {n} wingbeat{'s' if n != 1 else ''}" if ctl.dt else "once per wingbeat"
     rows.append(["law", c.name, f"{ctl.kind}, {rate}, on the estimate's 12 plant states"])
     rows += [["actuators", k if k != "actuators" else "model", v] for k, v in actuator_lines(d.actuators)]
     return rows
