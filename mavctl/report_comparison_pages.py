@@ -133,6 +133,17 @@ def output_feedback_note(d: ReportData) -> str:
     return f"Output feedback: not run — {no_output_feedback_reason(d)}."
 
 
+def output_feedback_summary(d: ReportData, c: ControllerEvidence) -> str:
+    """"; on output feedback (sensors): passes k/n" or "FAILS (passes k/n) — failed: …" (empty: not run)."""
+    of = c.output_feedback
+    if of is None:
+        return ""
+    fails = [f"{r.scenario} [{r.fidelity}]" for r in of.runs if not r.passed]
+    return (f"; on output feedback ({d.sensors.name if d.sensors else 'sensors'}): "
+            + (f"passes {passed_count(of.runs)}" if of.passed else f"FAILS (passes {passed_count(of.runs)})")
+            + (" — failed: " + ", ".join(fails[:4]) + (" …" if len(fails) > 4 else "") if fails else ""))
+
+
 def _output_feedback_table(fig, d: ReportData, top: float) -> None:
     header, rows = output_feedback_rows(d)
     height = 0.018 * (len(rows) + 1) + 0.01

@@ -19,8 +19,8 @@ from .evidence import ReportData
 from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed_count
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
-from .report_comparison_pages import (COMPARISON_HEADER, comparison_rows, provenance_block, provenance_height,
-                                      settings_lines)
+from .report_comparison_pages import (COMPARISON_HEADER, comparison_rows, output_feedback_summary, provenance_block,
+                                      provenance_height, settings_lines)
 from .report_layout import CONTENT_TOP, FOOTER_TOP, page, table, wrap
 from .signals import MODE_NAMES, STATES
 
@@ -67,19 +67,8 @@ def _controller_lines(d: ReportData) -> list[str]:
         text = f"• {c.spec}: {'passes' if c.passed else 'FAILS'} {passed_count(runs)} closed-loop runs"
         if fails:
             text += " — failed: " + ", ".join(fails[:6]) + (" …" if len(fails) > 6 else "")
-        lines.append(text + _output_feedback_text(d, c))
+        lines.append(text + output_feedback_summary(d, c))
     return lines
-
-
-def _output_feedback_text(d: ReportData, c) -> str:
-    """"; on output feedback (sensors): passes k/n" or "FAILS (passes k/n) — failed: …" (empty: not run)."""
-    of = c.output_feedback
-    if of is None:
-        return ""
-    fails = [f"{r.scenario} [{r.fidelity}]" for r in of.runs if not r.passed]
-    return (f"; on output feedback ({d.sensors.name if d.sensors else 'sensors'}): "
-            + (f"passes {passed_count(of.runs)}" if of.passed else f"FAILS (passes {passed_count(of.runs)})")
-            + (" — failed: " + ", ".join(fails[:4]) + (" …" if len(fails) > 4 else "") if fails else ""))
 
 
 def _facts(d: ReportData) -> list[str]:
