@@ -19,8 +19,9 @@ from .evidence import ReportData
 from .formatting import fmt_eigenvalue, fmt_number, fmt_relative, fmt_si, passed_count
 from .modes import phase_deg
 from .plant import dominant_control_derivatives
-from .report_comparison_pages import COMPARISON_HEADER, comparison_rows, provenance_block
-from .report_layout import CONTENT_TOP, page, table, wrap
+from .report_comparison_pages import (COMPARISON_HEADER, comparison_rows, output_feedback_summary, provenance_block,
+                                      provenance_height, settings_lines)
+from .report_layout import CONTENT_TOP, FOOTER_TOP, page, table, wrap
 from .signals import MODE_NAMES, STATES
 
 # -- layout helpers ---------------------------------------------------------------------------
@@ -66,7 +67,7 @@ def _controller_lines(d: ReportData) -> list[str]:
         text = f"• {c.spec}: {'passes' if c.passed else 'FAILS'} {passed_count(runs)} closed-loop runs"
         if fails:
             text += " — failed: " + ", ".join(fails[:6]) + (" …" if len(fails) > 6 else "")
-        lines.append(text)
+        lines.append(text + output_feedback_summary(d, c))
     return lines
 
 
@@ -144,12 +145,17 @@ def summary_page(plt, d: ReportData):
     table(fig.add_axes([0.07, top - height, 0.86, height]), rows, header, fontsize=8.5,
           title="Closed-loop runs passed (scenario × fidelity), margins, Monte Carlo")
     top -= height + 0.05
+    settings = settings_lines(d) if d.provenance is not None else []
+    # the provenance block ends above the footer; the side-by-side table (the comparison page's) gives way to it
+    need = provenance_height(d.provenance, settings) + FOOTER_TOP + 0.01 if d.provenance is not None else 0.0
     rows = comparison_rows(d)
     height = 0.022 * (len(rows) + 1)
-    table(fig.add_axes([0.07, top - height, 0.86, height]), rows, COMPARISON_HEADER, fontsize=7,
-          title="Side by side (page “Comparison of the controllers”)")
+    if top - height - 0.06 >= need:
+        table(fig.add_axes([0.07, top - height, 0.86, height]), rows, COMPARISON_HEADER, fontsize=7,
+              title="Side by side (page “Comparison of the controllers”)")
+        top -= height
     if d.provenance is not None:
-        provenance_block(fig, d.provenance, min(top - height - 0.06, 0.36))
+        provenance_block(fig, d.provenance, min(top - 0.06, max(0.36, need)), settings)
     return fig
 
 
