@@ -85,7 +85,7 @@ def design_summary(controller) -> dict:
     bounds and solver settings.  ``spec`` is None for a gain designed elsewhere."""
     data = controller.to_dict()
     spec = controller.spec
-    out = {"type": controller.kind, "design_model": controller.design_model_name,
+    out = {"type": spec.type if spec is not None else controller.kind, "design_model": controller.design_model_name,
            "sample_wingbeats": controller.sample_wingbeats, "sample_time_s": controller.dt,
            "integral_action": controller.integral, "spec": None if spec is None else spec.path,
            "inputs": controller.plant.limits.to_dict()}
@@ -96,6 +96,10 @@ def design_summary(controller) -> dict:
         if controller.kind == "pole_placement":
             out["poles"] = {"placement": spec.poles.placement,
                             **{a: dict(vars(spec.axis(a))) for a in ("heave", "longitudinal", "lateral")}}
+    kalman = getattr(controller, "kalman", None)
+    if kalman is not None and getattr(controller, "sensors", None) is not None:   # a law on its estimate (lqg)
+        out["estimator"] = {"kind": getattr(controller, "estimator", "kalman"), "sensors": controller.sensors.to_dict(),
+                            "rate_hz": 1.0 / kalman.dt, "states": list(kalman.states)}
     return {**out, **_solver_fields(controller, data)}
 
 
@@ -195,14 +199,24 @@ def _eigenvalue_lines(controller, plane: str) -> list[str]:
             + aligned_table([f"{plane}", f"|{plane}|", "s/n"], rows, align="rrr"))
 
 
+def _estimator_block(controller, summary: dict) -> list[str]:
+    """The sensors and the estimator of a law that runs on its estimate (an ``lqg`` spec), else nothing."""
+    est = summary.get("estimator")
+    if est is None:
+        return []
+    pairs = sensor_lines(controller.sensors) + estimator_lines(controller.kalman, est["kind"])
+    return ["Estimator (the law runs on the estimate from these sensors)"] + _field_lines(pairs)
+
+
 def format_design(controller, data: dict) -> str:
     """The text ``mavctl design`` prints: ``data`` is ``controller.to_dict()`` with the
     :func:`design_summary` under ``"spec"`` (computed here if missing)."""
     summary = data.get("spec") or design_summary(controller)
     plane = data["eigenvalue_plane"]
-    lines = [f"{controller.plant.vehicle.name}: {data['type']} controller '{data['controller']}' "
+    lines = [f"{controller.plant.vehicle.name}: {summary['type']} controller '{data['controller']}' "
              f"(stable: {'yes' if controller.stable else 'NO'})", ""]
-    for block in (_spec_lines(controller, summary), _pole_lines(summary), _input_lines(controller, summary),
+    for block in (_spec_lines(controller, summary), _estimator_block(controller, summary), _pole_lines(summary),
+                  _input_lines(controller, summary),
                   _solver_lines(summary), _gain_lines(controller),
                   _eigenvalue_lines(controller, plane)):
         if block:
@@ -216,6 +230,8 @@ def format_design(controller, data: dict) -> str:
 
 #: what the estimator is, in a few words (mavctl.estimator, mavctl.output_feedback)
 ESTIMATOR_KIND = "steady-state Kalman filter (dlqe) on the ZOH plant, time-varying from a wide initial covariance"
+#: the extended Kalman filter (mavctl.ekf)
+EKF_KIND = "extended Kalman filter on the averaged nonlinear model (CasADi Jacobians), from a wide initial covariance"
 #: the actuator model of a closed loop without an actuator table
 IDEAL_ACTUATORS = "ideal: commands applied at once within the vehicle file's range and rate limits"
 
@@ -260,14 +276,14 @@ def estimator_states(kalman) -> str:
     return f"{len(states)} = " + " + ".join(parts)
 
 
-def estimator_lines(kalman) -> list[tuple[str, str]]:
-    """(item, value) of a :class:`~mavctl.estimator.KalmanDesign`: kind, rate, states, each sensor's
-    sampling (every k samples, latency in samples)."""
+def estimator_lines(kalman, kind: str = "kalman") -> list[tuple[str, str]]:
+    """(item, value) of a :class:`~mavctl.estimator.KalmanDesign` run as ``kind`` ("kalman" or "ekf"):
+    kind, rate, states, each sensor's sampling (every k samples, latency in samples)."""
     if kalman is None:
         return [("estimator", "none")]
     mm = kalman.measurement
     sampling = "; ".join(f"{g} every {mm.every[g]}, latency {mm.latency[g]}" for g in mm.groups)
-    return [("estimator", ESTIMATOR_KIND),
+    return [("estimator", ESTIMATOR_KIND if kind == "kalman" else EKF_KIND),
             ("estimator rate", f"{fmt_number(1.0 / kalman.dt, 4)} Hz (every {fmt_number(kalman.dt * 1e3, 4)} ms)"),
             ("estimator states", estimator_states(kalman)),
             ("sensor samples", f"{sampling} (in estimator samples)")]

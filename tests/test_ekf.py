@@ -208,3 +208,24 @@ def test_cli_verify_with_the_ekf_and_the_lqg_spec(capsys):
     assert main(["verify", "hawkmoth", "lqr", "--estimator", "ekf", "--fidelity", "linear"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--estimator goes with --sensors" in err and "\n" not in err
+
+
+def test_cli_design_of_the_lqg_spec_shows_its_type_sensors_and_estimator(capsys):
+    """``mavctl design PLANT lqg`` names the spec's type (not the LQR inside) and the estimator it runs on;
+    the JSON carries the same: the filter's rate and states are those of the design's KalmanDesign."""
+    import json
+
+    from mavctl.cli import main
+    from mavctl.controllers import design_for
+
+    assert main(["design", "fruit_fly", "lqg"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0].startswith("fruit_fly: lqg controller 'lqg'")
+    assert "Estimator (the law runs on the estimate" in out and "motion capture" in out and "gyro" in out
+    assert main(["design", "fruit_fly", "lqg", "--json"]) == 0
+    est = json.loads(capsys.readouterr().out)["spec"]["estimator"]
+    law = design_for("fruit_fly", "lqg")
+    assert est["kind"] == "kalman" and est["states"] == list(law.kalman.states)
+    assert est["rate_hz"] == pytest.approx(1.0 / law.kalman.dt)
+    assert main(["design", "fruit_fly", "lqr"]) == 0
+    assert "Estimator" not in capsys.readouterr().out
