@@ -24,17 +24,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-import matplotlib
-from matplotlib.backends.backend_pdf import PdfPages
-
 from ._output import report_path, write_atomically
 from ._output import default_report_path as default_path  # noqa: F401 - the public name here
 from .evidence import ControllerEvidence, ReportData, gather  # noqa: F401 - the report's data, re-exported
-from .report_comparison_pages import comparison_page
-from .report_controller_pages import controller_pages
-from .report_layout import footer
-from .report_pages import PAGES
-from .report_scenario_pages import scenarios_page
+from .jobs import default_workers
+from .report_render import page_makers, render_pages
 from .scenarios import Scenario
 from .signals import FIDELITIES
 from .vehicle import Vehicle, load_vehicle
@@ -42,32 +36,19 @@ from .vehicle import Vehicle, load_vehicle
 
 def figures(plt, d: ReportData) -> list:
     """Every page of the report, in order, as matplotlib figures (not yet numbered)."""
-    figs = [make(plt, d) for make in PAGES]
-    figs += [scenarios_page(plt, d), comparison_page(plt, d)]
-    for c in d.controllers:
-        figs += controller_pages(plt, d, c)
-    return figs
+    return [f for make in page_makers(d) for f in make(plt)]
 
 
-def render(d: ReportData, path: Path) -> int:
-    """Lay out the report and write it to ``path`` (not atomic: see :func:`write_report`). Pages written."""
-    matplotlib.use("Agg", force=False)
-    # pyplot after the backend is chosen: a top-level import would pick an interactive one
-    import matplotlib.pyplot as plt
+def render(d: ReportData, path: Path, workers: int = 1) -> int:
+    """Lay out the report and write it to ``path`` (not atomic: see :func:`write_report`), its pages drawn
+    on ``workers`` processes (:func:`mavctl.report_render.render_pages`). Pages written."""
+    return render_pages(d, path, workers)
 
-    # every page is drawn before the first is written (the footer needs the page count): the
-    # figures are closed as they are saved, so matplotlib's many-open-figures warning is moot
-    with matplotlib.rc_context({"pdf.fonttype": 42, "font.size": 9, "axes.titlesize": 10,
-                                "svg.hashsalt": "mavctl", "path.simplify": True, "figure.max_open_warning": 0}):
-        figs = figures(plt, d)
-        total = len(figs)
-        with PdfPages(path, metadata={"Title": f"mavctl design report: {d.vehicle.name}", "Creator": "mavctl",
-                                      "Producer": "mavctl", "CreationDate": None, "ModDate": None}) as pdf:
-            for i, fig in enumerate(figs, 1):
-                footer(fig, f"{d.vehicle.name} — page {i} of {total}")
-                pdf.savefig(fig)
-                plt.close(fig)
-    return total
+
+def _render_workers(workers: int | None) -> int:
+    """Processes drawing the pages: ``workers`` (None: every core), on this machine (also when the jobs
+    ran on a Dask cluster: the pages are drawn where the report is written)."""
+    return default_workers() if workers is None else workers
 
 
 def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, path: str | Path | None = None,
@@ -104,5 +85,5 @@ def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, pat
     data = gather(v, specs, fidelities, scenarios, monte_carlo_samples, progress, workers, envelope=envelope,
                   performance_samples=performance_samples, scheduler=scheduler, perturbation=perturbation,
                   seed=seed, command_line=command_line, time_steps=time_steps)
-    write_atomically(out, lambda tmp: render(data, tmp), create_parent=path is None)
+    write_atomically(out, lambda tmp: render(data, tmp, _render_workers(workers)), create_parent=path is None)
     return out
