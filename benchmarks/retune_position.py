@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import time
 
 from mavctl.controllers import design_for
@@ -87,6 +88,36 @@ def margins_line(position: float, vehicle: str, controller: str, c) -> tuple[str
                   "disk_gain_margin": m.disk_gain_margin, "disk_phase_margin": m.disk_phase_margin, "loops": loops}
 
 
+def readme_tables(position: float, vehicles, controllers, scenarios, sensors, seed: int) -> None:
+    """The README's tables that depend on the weights: "Default criteria" (linear fidelity: the x
+    step's overshoot / settling, the worst settling but the wind step's, the wind step's settling)
+    and "Sensors, estimator and actuators" (averaged fidelity, full state / LQG: the x step's
+    settling, the head-on gust's and the turbulence's peak attitude)."""
+    by_name = {s.name: s for s in scenarios}
+    print(f"\nposition {position} R, linear: | vehicle | controller | x step overshoot / settling | "
+          "worst settling but the wind step | wind step settling |")
+    for vehicle in vehicles:
+        for name in controllers:
+            runs = {r.scenario: r.metrics for r in
+                    verify(design_for(vehicle, spec_with_position(name, position)), scenarios, ("linear",),
+                           margins=False).runs}
+            worst = max((n for n in runs if n != WIND_STEP and runs[n].settling_beats is not None),
+                        key=lambda n: runs[n].settling_beats)
+            print(f"| {vehicle.replace('_', ' ')} | {name} | {runs['step_x'].overshoot:.1%} / "
+                  f"{runs['step_x'].settling_beats:.0f} | {runs[worst].settling_beats:.0f} ({worst}) | "
+                  f"{runs[WIND_STEP].settling_beats:.0f} |", flush=True)
+    print(f"\nposition {position} R, averaged, full state / LQG (seed {seed}): | vehicle | step_x settling [beats] "
+          "| gust_head_on peak attitude | turbulence peak attitude |")
+    chosen = [by_name[n] for n in ("step_x", "gust_head_on", "turbulence")]
+    for vehicle in vehicles:
+        c = design_for(vehicle, spec_with_position("lqr", position))
+        full, lqg = ({r.scenario: r.metrics for r in verify(law, chosen, ("averaged",), margins=False).runs}
+                     for law in (c, output_feedback(c, sensors, seed=seed)))
+        print(f"| {vehicle} | {full['step_x'].settling_beats:.0f} / {lqg['step_x'].settling_beats:.0f} | "
+              + " | ".join(f"{math.degrees(full[n].peak_attitude):.2f}° / {math.degrees(lqg[n].peak_attitude):.2f}°"
+                           for n in ("gust_head_on", "turbulence")) + " |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--position", action="append", type=float, default=None, help="× R (default 0.7, 0.6, 0.5)")
@@ -98,9 +129,14 @@ def main() -> None:
     ap.add_argument("--no-margins", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--log", default=None, help="append one JSON object per line to this file")
+    ap.add_argument("--readme-tables", action="store_true", help="only the README's weight-dependent tables")
     a = ap.parse_args()
     scenarios = load_scenarios()
     sensors = load_sensors(None)
+    if a.readme_tables:
+        for position in a.position or (0.7, 0.5):
+            readme_tables(position, a.vehicle or VEHICLES, a.controller or CONTROLLERS, scenarios, sensors, a.seed)
+        return
     fidelities = tuple(a.fidelity or ("linear", "averaged", "resolved"))
     log = open(a.log, "a") if a.log else None
     print("| position [R] | vehicle | controller | feedback | fidelities | passed | failures | worst overshoot "
