@@ -15,6 +15,8 @@ candidate value::
 
     PYTHONPATH=. python benchmarks/retune_position.py --position 0.7 --position 0.5
     PYTHONPATH=. python benchmarks/retune_position.py --position 0.5 --controller nmpc --fidelity resolved --no-estimate
+    PYTHONPATH=. python benchmarks/retune_position.py --readme-tables --position 0.6   # the README's weight-dependent tables
+    PYTHONPATH=. python benchmarks/retune_position.py --position 0.6 --no-full-state --no-margins --seed 3  # another seed
 """
 
 from __future__ import annotations

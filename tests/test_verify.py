@@ -44,7 +44,7 @@ def test_default_controllers_pass_steps_and_gusts(controllers, default_scenarios
     failures = {r.scenario: {f.criterion for f in r.failures} for r in result.runs if not r.passed}
     if (species, fidelity) == ("hawkmoth", "resolved"):
         # averaging fails for the hawkmoth's lateral axis (README, "Averaging validity"): the gain designed
-        # on the averaged model overshoots the sideways step by 30% there (the Floquet design: below)
+        # on the averaged model overshoots the sideways step by 28% there (the Floquet design: below)
         assert failures == {"step_y": {"overshoot_limit"}}, failures
     else:
         assert result.passed and not failures, failures
