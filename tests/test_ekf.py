@@ -128,6 +128,7 @@ def test_lqg_is_the_lqr_of_its_weights_on_the_estimate():
     plant = build_plant("fruit_fly")
     lqg = design(plant, "lqg")
     spec = load_spec("lqg")
+    assert spec.weights == load_spec("lqr").weights      # LQG is the bundled LQR on the estimate
     assert isinstance(lqg, OutputFeedback) and lqg.name == "lqg" and lqg.estimator == "kalman"
     lqr = design(plant, dataclasses.replace(spec, type="lqr", estimator=None))
     np.testing.assert_array_equal(lqg.K, lqr.K)
@@ -188,11 +189,10 @@ def test_lqg_passes_the_default_scenarios(vehicle):
 @pytest.mark.slow
 @pytest.mark.parametrize("vehicle", VEHICLES)
 def test_mpc_on_the_estimate_passes_the_default_scenarios(vehicle):
-    """The mpc spec with the lqg spec's weights (position 0.5 R) on the Kalman estimate of the default
-    sensors, linear and averaged fidelities (with mpc.toml's 0.7 R the bumblebee's initial forward
-    speed settles in 103 beats > 100: README)."""
-    spec = dataclasses.replace(load_spec("mpc"), weights=load_spec("lqg").weights)
-    result = verify(output_feedback(design_for(vehicle, spec), DEFAULT), fidelities=("linear", "averaged"),
+    """The bundled mpc spec on the Kalman estimate of the default sensors, linear and averaged fidelities
+    (with the position weight 0.7 R before, the bumblebee's initial forward speed settled in 103 beats
+    > 100: README "Position weight")."""
+    result = verify(output_feedback(design_for(vehicle, "mpc"), DEFAULT), fidelities=("linear", "averaged"),
                     margins=False)
     assert result.passed, _failures(result)
 

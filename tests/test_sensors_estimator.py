@@ -194,19 +194,6 @@ def test_bad_actuator_tables_get_one_line_errors(table, key):
     assert str(err.value).startswith(f"a.toml: {key}") and "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize("vehicle", ["fruit_fly", "hawkmoth", "stalk_eyed_fly"])
-def test_lqr_on_the_default_sensors_passes_the_default_scenarios(vehicle):
-    """lqr.toml on the Kalman estimate with the default sensor set, linear and averaged fidelities.
-    (The bumblebee fails one run, initial_forward_speed, by one beat: README; the lqg spec, whose
-    position weight is 0.5 R, passes on all four, tests/test_ekf.py.)"""
-    from mavctl.verify import verify
-
-    result = verify(output_feedback(design_for(vehicle, "lqr"), DEFAULT), fidelities=("linear", "averaged"),
-                    margins=False)
-    assert result.passed, [(r.scenario, r.fidelity, [f.criterion for f in r.failures])
-                           for r in result.runs if not r.passed]
-
-
 def test_the_estimator_sees_the_applied_not_the_commanded_input(lqr):
     """A command beyond the range is clipped before the filter's prediction, as the closed loop clips it."""
     law = output_feedback(lqr, DEFAULT)
