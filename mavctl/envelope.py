@@ -32,7 +32,7 @@ from . import __version__
 from .closed_loop import simulate
 from .controllers import Controller
 from .errors import ArgumentError
-from .jobs import MAX_WORKERS, Executor
+from .jobs import MAX_WORKERS, Executor, Job, JobGraph
 from .metrics import compute_metrics, verdict
 from .plant import Plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
@@ -41,7 +41,7 @@ from .signals import FIDELITIES
 from .sources import LoopSource
 
 __all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "envelope", "envelope_scenario",
-           "format_envelope", "survives"]
+           "finish_envelope", "format_envelope", "submit_envelope", "survives"]
 
 #: the disturbance families, in report order
 FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
@@ -231,12 +231,6 @@ def _job(args: tuple[LoopSource, _Point, _Search]) -> EnvelopePoint:
     return _search_point(controller, plant, point, search)
 
 
-def _map_jobs(jobs: list, workers: int, scheduler: str | None) -> list[EnvelopePoint]:
-    """The points of ``jobs``, in order, on the job graph's executor (a local pool or a Dask cluster)."""
-    return Executor(workers=min(workers, MAX_WORKERS), scheduler=scheduler, progress=False).map(
-        _job, jobs, desc="envelope")
-
-
 def _points(families: Sequence[str], fidelities: Sequence[str], duration: float,
             durations: Sequence[float], directions: Sequence[str] | None) -> list[_Point]:
     out = []
@@ -263,11 +257,55 @@ def _check(families, fidelities, tolerance, directions, workers, min_speed_U, ma
         raise ArgumentError(f"envelope: workers must be a whole number >= 1, got {workers!r}")
 
 
+@dataclass
+class PendingEnvelope:
+    """An envelope whose point searches are submitted (:func:`submit_envelope`), not yet collected."""
+
+    controller: str
+    plant: Plant
+    tolerance: float
+    points: list[Job]
+
+
+def submit_envelope(controller: Any, graph: JobGraph, families: Sequence[str] | None = None,
+                    fidelities: Sequence[str] = ("linear",), *, tolerance: float = 0.02, plant: Plant | None = None,
+                    duration_beats: float = 20.0, durations: Sequence[float] = DURATIONS,
+                    directions: Sequence[str] | None = None, scenarios: Sequence[Scenario] | None = None,
+                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0) -> PendingEnvelope:
+    """Submit one job per envelope point (its whole bracket-and-bisect search) to ``graph``; the
+    arguments are :func:`envelope`'s.  On a pool or a cluster the workers rebuild the loop from its
+    :class:`~mavctl.sources.LoopSource` (a controller without one is refused); in this process the
+    searches run when collected (:func:`finish_envelope`)."""
+    families = tuple(FAMILIES if families is None else families)
+    _check(families, tuple(fidelities), tolerance, directions, 1, min_speed_U, max_speed_U)
+    plant = controller.plant if plant is None else plant
+    search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
+                     templates=_templates(scenarios, families))
+    points = _points(families, tuple(fidelities), duration_beats, durations, directions)
+    if graph.executor.serial:
+        jobs = [graph.here(lambda p=p: _search_point(controller, plant, p, search)) for p in points]
+    else:
+        source = LoopSource.of(controller, plant)
+        if source is None:
+            raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
+                                "from (workers = 1 runs it here)")
+        jobs = [graph.submit(_job, (source, p, search)) for p in points]
+    return PendingEnvelope(controller.name, plant, float(tolerance), jobs)
+
+
+def finish_envelope(pending: PendingEnvelope) -> Envelope:
+    """Collect the points of :func:`submit_envelope` (waiting for them)."""
+    v = pending.plant.vehicle
+    return Envelope(controller=pending.controller, vehicle=v.name, U=v.mean_flapping_speed,
+                    tolerance=pending.tolerance, points=tuple(j.result() for j in pending.points))
+
+
 def envelope(controller: Controller, families: Sequence[str] | None = None, fidelities: Sequence[str] = ("linear",),
              *, tolerance: float = 0.02, plant: Plant | None = None, workers: int = 1, duration_beats: float = 20.0,
              durations: Sequence[float] = DURATIONS, directions: Sequence[str] | None = None,
              scenarios: Sequence[Scenario] | None = None, min_speed_U: float = 1e-4,
-             max_speed_U: float = 10.0, scheduler: str | None = None) -> Envelope:
+             max_speed_U: float = 10.0, scheduler: str | None = None,
+             executor: Executor | None = None) -> Envelope:
     """The largest disturbance of each family that ``controller`` survives.
 
     Parameters
@@ -279,6 +317,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     plant : the simulated plant (default the design plant); e.g. with other input limits
     workers : processes of a local pool (1: here)
     scheduler : address of a Dask scheduler (e.g. "tcp://10.0.0.5:8786"): search the points there
+    executor : an open :class:`~mavctl.jobs.Executor` to search on instead of ``workers``/``scheduler``
     duration_beats : the ``gust`` family's duration; durations : the ``gust_curve``'s [wingbeats]
     directions : gust and wind-step directions, keys of :data:`DIRECTIONS` (default: ±x, ±y,
         ±z for gusts, +x, +y, +z for wind steps)
@@ -287,20 +326,14 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     """
     families = tuple(FAMILIES if families is None else families)
     _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U)
-    plant = controller.plant if plant is None else plant
-    search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                     templates=_templates(scenarios, families))
-    points = _points(families, tuple(fidelities), duration_beats, durations, directions)
-    if scheduler is None and (workers == 1 or len(points) == 1):
-        results = [_search_point(controller, plant, p, search) for p in points]
-    else:
-        source = LoopSource.of(controller, plant)
-        if source is None:
-            raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
-                                "from (workers = 1 runs it here)")
-        results = _map_jobs([(source, p, search) for p in points], workers, scheduler)
-    return Envelope(controller=controller.name, vehicle=plant.vehicle.name, U=plant.vehicle.mean_flapping_speed,
-                    tolerance=float(tolerance), points=tuple(results))
+    one = len(_points(families, tuple(fidelities), duration_beats, durations, directions)) == 1
+    ex = executor if executor is not None else Executor(workers=1 if one and scheduler is None else
+                                                         min(workers, MAX_WORKERS), scheduler=scheduler, progress=False)
+    with ex, JobGraph(ex, "envelope", progress=False) as graph:
+        pending = submit_envelope(controller, graph, families, fidelities, tolerance=tolerance, plant=plant,
+                                  duration_beats=duration_beats, durations=durations, directions=directions,
+                                  scenarios=scenarios, min_speed_U=min_speed_U, max_speed_U=max_speed_U)
+        return finish_envelope(pending)
 
 
 # -- command line ------------------------------------------------------------------------

@@ -19,23 +19,29 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-from tqdm import tqdm
 
+from .actuators import ActuatorSet, load_actuators
 from .analysis import Analysis, analyze
 from .closed_loop import SimulationOptions, simulate
-from .controllers import Controller, bundled_specs, design_for, load_spec
-from .envelope import Envelope, EnvelopePoint
-from .envelope import envelope as gust_envelope
+from .controllers import Controller, bundled_specs, load_spec
+from .envelope import Envelope, EnvelopePoint, finish_envelope
 from .errors import ArgumentError, MavctlError
+from .estimator import KalmanDesign
 from .floquet import FloquetAnalysis, floquet_analysis
 from .frequency import FrequencyEvidence, frequency_evidence
-from .performance import performance_campaigns
+from .jobs import Executor, JobGraph
+from .margins import loop_margins
+from .performance import finish_performance
 from .plant import Plant, build_plant
 from .provenance import Provenance, provenance
+from .report_graph import (ControllerJobs, EnvelopeRequest, OutputFeedbackRequest, PerformanceRequest, VehicleJobs,
+                           submit_vehicle)
+from .robustness import monte_carlo
 from .scenarios import (DEFAULT_SCENARIOS, GustScenario, PositionStepScenario, Scenario, TurbulenceScenario,
                         load_scenarios)
+from .sensors import SensorSet, load_sensors
 from .signals import FIDELITIES
-from .verify import Verification, verify
+from .verify import Verification, check_fidelities, finish_verification
 from .vehicle import Vehicle, load_vehicle
 
 #: the envelope families a report computes, at this fidelity
@@ -45,6 +51,8 @@ ENVELOPE_FIDELITY = "linear"
 ENVELOPE_DURATION = 20.0
 #: the fidelities the Monte Carlo on performance runs, of those the report runs
 PERFORMANCE_FIDELITIES: tuple[str, ...] = ("linear", "averaged")
+#: the fidelities of the output-feedback runs (each controller on the Kalman estimate of the report's sensors)
+OUTPUT_FEEDBACK_FIDELITIES: tuple[str, ...] = ("linear", "averaged")
 
 
 @dataclass(frozen=True)
@@ -62,6 +70,10 @@ class ControllerEvidence:
     envelope_note : why there is no envelope, or where its templates came from
     performance : a ``PerformanceMonteCarlo`` of :mod:`mavctl.performance`, or None
     performance_note : why there is none
+    output_feedback : the same scenarios at :data:`OUTPUT_FEEDBACK_FIDELITIES` on the Kalman estimate
+        from the report's sensors (None: off, or the controller runs on its own estimate)
+    output_feedback_note : why there is none
+    kalman : the output-feedback law's Kalman design
     """
 
     spec: str
@@ -75,6 +87,9 @@ class ControllerEvidence:
     envelope_note: str = ""
     performance: Any = None
     performance_note: str = ""
+    output_feedback: Verification | None = None
+    output_feedback_note: str = ""
+    kalman: KalmanDesign | None = None
 
     @property
     def passed(self) -> bool:
@@ -115,6 +130,7 @@ class ReportData:
     scenarios_source : where the scenarios came from (a path, "the shipped default scenarios", …)
     monte_carlo_samples, performance_samples : the campaign sizes asked for (0: off)
     envelope_enabled : whether the envelope was asked for
+    sensors, actuators : the output-feedback sensors and the actuators of the runs (None: none)
     """
 
     vehicle: Vehicle
@@ -131,6 +147,8 @@ class ReportData:
     monte_carlo_samples: int = 0
     performance_samples: int = 0
     envelope_enabled: bool = False
+    sensors: SensorSet | None = None
+    actuators: ActuatorSet | None = None
 
     @property
     def passed(self) -> bool:
@@ -169,35 +187,11 @@ def _timing_scenario(scenarios: Sequence[Scenario]) -> Scenario:
     return next((s for s in scenarios if isinstance(s, PositionStepScenario)), scenarios[0])
 
 
-def _envelope(c: Controller, scenarios: Sequence[Scenario], workers: int | None,
-              scheduler: str | None) -> tuple[Envelope | None, str]:
+def _envelope_request(scenarios: Sequence[Scenario]) -> EnvelopeRequest:
     own = any(type(s) is GustScenario for s in scenarios)
-    try:
-        env = gust_envelope(c, ENVELOPE_FAMILIES, (ENVELOPE_FIDELITY,), workers=workers or 1, scheduler=scheduler,
-                       scenarios=scenarios if own else None)
-    except MavctlError as exc:
-        return None, f"envelope failed: {exc}"
-    return env, ("gust template: the report's first gust scenario" if own else
-                 "gust template: the shipped default gust (the report's scenarios have none)")
-
-
-def _performance(v: Vehicle, evidence: list[ControllerEvidence], o: "_Options") -> list[ControllerEvidence]:
-    """The Monte Carlo on performance of every designed controller, over the same perturbed vehicles
-    (:func:`mavctl.performance.performance_campaigns`: each vehicle trimmed once for all of them)."""
-    if o.performance_samples == 0:
-        return [dataclasses.replace(c, performance_note="Monte Carlo on performance: off (0 samples).")
-                for c in evidence]
-    designed = [c for c in evidence if c.controller is not None]
-    fids = tuple(f for f in PERFORMANCE_FIDELITIES if f in o.fidelities) or ("linear",)
-    try:
-        results = performance_campaigns(v, [c.controller.spec for c in designed], o.performance_samples,
-                                        fidelities=fids, perturbation=o.perturbation, seed=o.seed,
-                                        workers=o.workers, scheduler=o.scheduler) if designed else ()
-    except MavctlError as exc:
-        note = f"Monte Carlo on performance failed: {exc}"
-        return [dataclasses.replace(c, performance_note=note) for c in evidence]
-    by_spec = {c.spec: r for c, r in zip(designed, results)}
-    return [dataclasses.replace(c, performance=by_spec.get(c.spec), performance_note="") for c in evidence]
+    return EnvelopeRequest(ENVELOPE_FAMILIES, (ENVELOPE_FIDELITY,), tuple(scenarios) if own else None,
+                           "gust template: the report's first gust scenario" if own else
+                           "gust template: the shipped default gust (the report's scenarios have none)")
 
 
 @dataclass(frozen=True)
@@ -206,30 +200,66 @@ class _Options:
     monte_carlo_samples: int
     performance_samples: int
     envelope: bool
-    workers: int | None
-    scheduler: str | None
     perturbation: Any
     seed: int
     time_steps: bool
+    sensors: SensorSet | None
+    actuators: ActuatorSet | None
 
 
-def _controller_evidence(v: Vehicle, spec: str, plant: Plant, scenarios: Sequence[Scenario],
-                         o: _Options) -> ControllerEvidence:
-    try:
-        c = design_for(v, spec, plant=plant)
-        ver = verify(c, scenarios, o.fidelities, SimulationOptions(), margins=True,
-                     monte_carlo_samples=o.monte_carlo_samples, workers=o.workers, scheduler=o.scheduler)
-    except MavctlError as exc:  # a design that fails is reported, not fatal
-        return ControllerEvidence(str(spec), None, None, error=str(exc))
-    timing = _timing_scenario(scenarios)
+def _main_work(j: ControllerJobs, scenarios: Sequence[Scenario], o: _Options) -> dict[str, Any]:
+    """What this process computes for a controller while the workers run its jobs: margins, the
+    eigenvalue Monte Carlo (in-process, batched), frequency evidence, the step time."""
+    c = j.controller
+    mar = loop_margins(c)
+    mc = None
+    if o.monte_carlo_samples:
+        truth = build_plant(c.plant.vehicle, method="blade-element", model=c.plant.model, trim=c.plant.trim)
+        mc = monte_carlo(c, truth, samples=o.monte_carlo_samples, workers=1)
     try:
         freq = frequency_evidence(c)
     except (MavctlError, np.linalg.LinAlgError):
         freq = None
-    env, note = _envelope(c, scenarios, o.workers, o.scheduler) if o.envelope else (None, "envelope: off")
-    return ControllerEvidence(str(spec), c, ver, step_time_us=step_time(c, timing) if o.time_steps else None,
-                              step_time_scenario=timing.name if o.time_steps else "",
-                              frequency=freq, envelope=env, envelope_note=note)
+    timing = _timing_scenario(scenarios)
+    return {"margins": mar, "mc": mc, "frequency": freq, "timing": timing.name if o.time_steps else "",
+            "step": step_time(c, timing) if o.time_steps else None}
+
+
+def _collect(j: ControllerJobs, main: dict[str, Any]) -> ControllerEvidence:
+    """The evidence of one controller: its jobs' results (waiting for them) and the main process's."""
+    try:
+        ver = finish_verification(j.verification, main["margins"], main["mc"])
+    except MavctlError as exc:  # a verification that fails to run is reported, not fatal
+        return ControllerEvidence(j.spec, None, None, error=str(exc))
+    env, env_note = None, j.envelope_note
+    if j.envelope is not None:
+        try:
+            env = finish_envelope(j.envelope)
+        except MavctlError as exc:
+            env_note = f"envelope failed: {exc}"
+    of, of_note = None, j.output_feedback_note
+    if j.output_feedback is not None:
+        try:
+            of = finish_verification(j.output_feedback)
+        except MavctlError as exc:
+            of_note = f"output feedback failed: {exc}"
+    return ControllerEvidence(j.spec, j.controller, ver, step_time_us=main["step"], step_time_scenario=main["timing"],
+                              frequency=main["frequency"], envelope=env, envelope_note=env_note,
+                              output_feedback=of, output_feedback_note=of_note, kalman=j.kalman)
+
+
+def _performance(jobs: VehicleJobs, evidence: list[ControllerEvidence]) -> list[ControllerEvidence]:
+    """The Monte Carlo on performance of every designed controller, over the same perturbed vehicles."""
+    if jobs.performance is None:
+        return [dataclasses.replace(c, performance_note=jobs.performance_note) for c in evidence]
+    try:
+        results = finish_performance(jobs.performance)
+    except MavctlError as exc:
+        note = f"Monte Carlo on performance failed: {exc}"
+        return [dataclasses.replace(c, performance_note=note) for c in evidence]
+    designed = [j for j in jobs.controllers if j.controller is not None]
+    by_spec = {j.spec: r for j, r in zip(designed, results)}
+    return [dataclasses.replace(c, performance=by_spec.get(c.spec), performance_note="") for c in evidence]
 
 
 def _scenario_input(scenarios) -> tuple[list[Scenario], str, tuple[str, str, Any]]:
@@ -249,55 +279,128 @@ def _seeds(scenarios: Sequence[Scenario], o: _Options) -> dict[str, int]:
         seeds["Monte Carlo (eigenvalues)"] = 0
     if o.performance_samples:
         seeds["Monte Carlo (performance)"] = o.seed
+    if o.sensors is not None:
+        seeds["sensors (output feedback)"] = o.seed
     seeds.update({f"turbulence '{s.name}'": s.seed for s in scenarios if isinstance(s, TurbulenceScenario)})
     return seeds
 
 
-def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelities: Sequence[str] = FIDELITIES,
-           scenarios: Sequence[Scenario] | str | Path | None = None, monte_carlo_samples: int = 200,
-           progress: bool = False, workers: int | None = None, *, envelope: bool = True,
-           performance_samples: int = 20, scheduler: str | None = None, perturbation: str | Path | None = None,
-           seed: int = 0, command_line: str | None = None, time_steps: bool = True) -> ReportData:
-    """Compute everything a report shows (no plotting).
+def _hardware(sensors: Any, actuators: Any) -> tuple[SensorSet | None, ActuatorSet | None, list]:
+    """The sensor set ("default": the shipped one; "none" or None: off; a path; a SensorSet), the
+    actuator set (None, a path or an ActuatorSet), and the provenance entries of the files given."""
+    inputs = []
+    if isinstance(sensors, (str, Path)) and str(sensors) in ("default", "none"):
+        sensors = load_sensors(None) if str(sensors) == "default" else None
+    elif isinstance(sensors, (str, Path)):
+        inputs.append(("sensors", str(sensors), Path(sensors)))
+        sensors = load_sensors(sensors)
+    if isinstance(actuators, (str, Path)):
+        inputs.append(("actuators", str(actuators), Path(actuators)))
+        actuators = load_actuators(actuators)
+    return sensors, actuators, inputs
 
-    Parameters are those of :func:`mavctl.report.write_report`; ``progress`` shows a bar on stderr.
-    """
+
+@dataclass(frozen=True)
+class _Prepared:
+    """One report checked before any compute: the vehicle, specs, scenarios, options, provenance."""
+
+    vehicle: Vehicle
+    specs: tuple[str, ...]
+    scenarios: list[Scenario]
+    source: str
+    options: _Options
+    provenance: Provenance
+
+
+def _prepare(vehicle, specs, fidelities, scenarios, monte_carlo_samples, envelope, performance_samples,
+             perturbation, seed, command_line, time_steps, sensors, actuators) -> _Prepared:
     v = load_vehicle(vehicle)
     specs = list(specs) if specs else bundled_specs()
     if not specs:
         raise ArgumentError("no controller specs to report on (none bundled, none given)")
     loaded = [load_spec(s) for s in specs]  # validate every spec before any work is done
+    fidelities = check_fidelities(tuple(fidelities))
     scenarios, source, scenario_file = _scenario_input(scenarios)
     if not scenarios:
         raise ArgumentError("no scenarios to report on")
-    o = _Options(tuple(fidelities), monte_carlo_samples, performance_samples, envelope, workers, scheduler,
-                 perturbation, seed, time_steps)
+    sensor_set, actuator_set, hardware_files = _hardware(sensors, actuators)
+    o = _Options(fidelities, monte_carlo_samples, performance_samples, envelope, perturbation, seed, time_steps,
+                 sensor_set, actuator_set)
     inputs = [("vehicle", v.path or v.name, Path(v.path) if v.path and Path(v.path).is_file() else None)]
     inputs += [("spec", str(s.path), Path(s.path) if s.path else None) for s in loaded]
     inputs.append(scenario_file)
     if perturbation is not None:
         inputs.append(("perturbation", str(perturbation), Path(perturbation)))
-    prov = provenance(inputs, _seeds(scenarios, o), command_line)
-    bar = tqdm(total=1 + len(specs), desc=f"report {v.name}", unit="step") if progress else None
-    plant = build_plant(v)
-    plant.require_stabilizable()  # refuse before the analyses and designs, naming the modes
+    inputs += hardware_files
+    return _Prepared(v, tuple(specs), scenarios, source, o, provenance(inputs, _seeds(scenarios, o), command_line))
+
+
+def _submit(p: _Prepared, graph: JobGraph) -> tuple[Plant, VehicleJobs]:
+    """The plant (refused when not stabilizable, naming the modes), the designs, every job submitted."""
+    o = p.options
+    plant = build_plant(p.vehicle)
+    plant.require_stabilizable()
+    fids = tuple(f for f in PERFORMANCE_FIDELITIES if f in o.fidelities) or ("linear",)
+    perf = PerformanceRequest(o.performance_samples, fids, o.perturbation, o.seed) if o.performance_samples else None
+    of = None if o.sensors is None else OutputFeedbackRequest(o.sensors, o.seed, OUTPUT_FEEDBACK_FIDELITIES)
+    jobs = submit_vehicle(graph, p.vehicle, p.specs, plant, p.scenarios, o.fidelities,
+                          envelope=_envelope_request(p.scenarios) if o.envelope else None, sensors=of,
+                          actuators=o.actuators, performance=perf)
+    return plant, jobs
+
+
+def _finish(p: _Prepared, plant: Plant, jobs: VehicleJobs) -> ReportData:
+    """This process's work (analyses, Floquet, per controller margins, Monte Carlo, frequency evidence,
+    step time) while the workers run, then the jobs' results collected."""
+    v, o = p.vehicle, p.options
     an = analyze(v, "analytical")
     be = analyze(v, "blade-element", model=plant.model)
     be0 = analyze(v, "blade-element", neglect_base_translation=True)
     floquet = floquet_analysis(plant)
-    if bar:
-        bar.update(1)
-    evidence = []
-    for s in specs:
-        if bar:
-            bar.set_postfix_str(str(s))
-        evidence.append(_controller_evidence(v, s, plant, scenarios, o))
-        if bar:
-            bar.update(1)
-    evidence = _performance(v, evidence, o)
-    if bar:
-        bar.close()
+    main = [None if j.controller is None else _main_work(j, p.scenarios, o) for j in jobs.controllers]
+    evidence = [ControllerEvidence(j.spec, None, None, error=j.error) if m is None else _collect(j, m)
+                for j, m in zip(jobs.controllers, main)]
+    evidence = _performance(jobs, evidence)
     return ReportData(vehicle=v, analytical=an, blade_element=be, blade_element_neglect=be0, plant=plant,
-                      controllers=evidence, scenarios=scenarios, fidelities=tuple(fidelities), floquet=floquet,
-                      provenance=prov, scenarios_source=source, monte_carlo_samples=monte_carlo_samples,
-                      performance_samples=performance_samples, envelope_enabled=envelope)
+                      controllers=evidence, scenarios=p.scenarios, fidelities=o.fidelities, floquet=floquet,
+                      provenance=p.provenance, scenarios_source=p.source, monte_carlo_samples=o.monte_carlo_samples,
+                      performance_samples=o.performance_samples, envelope_enabled=o.envelope,
+                      sensors=o.sensors, actuators=o.actuators)
+
+
+def gather_all(vehicles: Sequence[Vehicle | str], specs: Sequence[str] | None = None,
+               fidelities: Sequence[str] = FIDELITIES, scenarios: Sequence[Scenario] | str | Path | None = None,
+               monte_carlo_samples: int = 200, progress: bool | None = False, workers: int | None = None, *,
+               envelope: bool = True, performance_samples: int = 20, scheduler: str | None = None,
+               perturbation: str | Path | None = None, seed: int = 0, command_line: str | None = None,
+               time_steps: bool = True, sensors: Any = None, actuators: Any = None,
+               executor: Executor | None = None) -> list[ReportData]:
+    """:func:`gather` of several vehicles as ONE job graph on one executor (one pool): every report is
+    checked, then every vehicle's jobs are submitted, then each report's own work is done here while
+    the workers run, then the results are collected.  One progress bar counts every job."""
+    prepared = [_prepare(v, specs, fidelities, scenarios, monte_carlo_samples, envelope, performance_samples,
+                         perturbation, seed, command_line, time_steps, sensors, actuators) for v in vehicles]
+    ex = executor if executor is not None else Executor(workers=workers, scheduler=scheduler, progress=False)
+    desc = "report " + (prepared[0].vehicle.name if len(prepared) == 1 else f"--all ({len(prepared)} vehicles)")
+    with ex, JobGraph(ex, desc, progress=progress) as graph:
+        submitted = [_submit(p, graph) for p in prepared]
+        return [_finish(p, plant, jobs) for p, (plant, jobs) in zip(prepared, submitted)]
+
+
+def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelities: Sequence[str] = FIDELITIES,
+           scenarios: Sequence[Scenario] | str | Path | None = None, monte_carlo_samples: int = 200,
+           progress: bool | None = False, workers: int | None = None, *, envelope: bool = True,
+           performance_samples: int = 20, scheduler: str | None = None, perturbation: str | Path | None = None,
+           seed: int = 0, command_line: str | None = None, time_steps: bool = True, sensors: Any = None,
+           actuators: Any = None, executor: Executor | None = None) -> ReportData:
+    """Compute everything a report shows (no plotting), as one job graph (:mod:`mavctl.report_graph`).
+
+    Parameters are those of :func:`mavctl.report.write_report` (but ``sensors`` defaults to None here:
+    no output-feedback runs); ``progress`` shows the graph's bar on stderr (jobs done / total);
+    ``executor`` an open :class:`~mavctl.jobs.Executor` to run on instead of ``workers``/``scheduler``.
+    """
+    (data,) = gather_all([vehicle], specs, fidelities, scenarios, monte_carlo_samples, progress, workers,
+                         envelope=envelope, performance_samples=performance_samples, scheduler=scheduler,
+                         perturbation=perturbation, seed=seed, command_line=command_line, time_steps=time_steps,
+                         sensors=sensors, actuators=actuators, executor=executor)
+    return data

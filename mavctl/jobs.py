@@ -19,14 +19,15 @@ from __future__ import annotations
 import os
 import pickle
 import sys
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
-from typing import Any, Callable, Hashable, Iterable, Sequence, TypeVar
+import threading
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable, Hashable, Iterable, TypeVar
 
 from .errors import ArgumentError
 from .scheduler import check_scheduler, distributed_module, scheduler_security
 
-__all__ = ["Executor", "MAX_WORKERS", "default_workers", "worker_cache"]
+__all__ = ["Executor", "Job", "JobGraph", "MAX_WORKERS", "default_workers", "worker_cache"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -67,22 +68,33 @@ def _progress_bar(total: int, desc: str, progress: bool | None):
     return tqdm(total=total, desc=desc, unit="job", leave=False, dynamic_ncols=True)
 
 
-class _Done:
-    """Counts finished jobs on a bar (or none) and tells the caller's ``on_done``."""
+class Job:
+    """A submitted job: :meth:`result` waits for it (and raises its error).  In this process
+    (``workers = 1``) the job runs when its result is first asked for."""
 
-    def __init__(self, bar, on_done: Callable[[], None] | None):
-        self._bar, self._on_done = bar, on_done
+    def __init__(self, future: Any = None, thunk: Callable[[], Any] | None = None):
+        self._future, self._thunk, self._value = future, thunk, None
 
-    def update(self, n: int) -> None:
-        if self._bar is not None:
-            self._bar.update(n)
-        if self._on_done is not None:
-            for _ in range(n):
-                self._on_done()
+    def done(self) -> bool:
+        return self._thunk is None and (self._future is None or self._future.done())
 
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
+    def result(self) -> Any:
+        if self._thunk is not None:
+            thunk, self._thunk = self._thunk, None
+            self._value = thunk()
+        return self._value if self._future is None else self._future.result()
+
+    def cancel(self) -> None:
+        self._thunk = None
+        if self._future is not None:
+            self._future.cancel()
+
+
+def _run_here(fn: Callable[[T], R], job: T, on_done: Callable[[], None] | None) -> R:
+    out = fn(job)
+    if on_done is not None:
+        on_done()
+    return out
 
 
 @dataclass(frozen=True)
@@ -93,12 +105,18 @@ class Executor:
     scheduler : a Dask scheduler's address (``tcp://HOST:PORT`` / ``tls://HOST:PORT``); when given
         the jobs run on that cluster and ``workers`` is not used.  It must be trusted: jobs and
         results travel by pickle.
-    progress : a progress bar (None: only on a terminal; False: never, e.g. under ``--quiet``)
+    progress : a progress bar in :meth:`map` (None: only on a terminal; False: never, e.g. under ``--quiet``)
+
+    ``with Executor(...) as ex:`` keeps one pool (or one Dask client) open for every :meth:`submit`
+    and :meth:`map` inside it (e.g. verify, envelope, performance and a report's graph on the same
+    workers); outside a ``with`` block :meth:`map` opens and closes its own.
     """
 
     workers: int | None = None
     scheduler: str | None = None
     progress: bool | None = None
+    _open: list = field(default_factory=list, compare=False, repr=False)
+    _depth: list = field(default_factory=lambda: [0], compare=False, repr=False)
 
     def __post_init__(self) -> None:
         w = self.workers
@@ -110,54 +128,147 @@ class Executor:
         """The local processes jobs run in (1: this process)."""
         return default_workers() if self.workers is None else self.workers
 
+    @property
+    def serial(self) -> bool:
+        """Jobs run in this process."""
+        return self.scheduler is None and self.processes == 1
+
     def check(self) -> "Executor":
         """Check the scheduler (syntax and a connection) before any compute; returns self."""
         if self.scheduler is not None:
             check_scheduler(self.scheduler)
         return self
 
+    # -- the persistent pool ----------------------------------------------------------------
+
+    def __enter__(self) -> "Executor":
+        self._depth[0] += 1
+        self._backend()
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        """Leaving the outermost ``with`` closes the pool (nested ones leave it open)."""
+        self._depth[0] -= 1
+        if self._depth[0] == 0 or exc_type is not None:
+            self.close(cancel=exc_type is not None)
+
+    def _backend(self):
+        """The open pool or Dask client (opened on first use; None: this process)."""
+        if self.serial:
+            return None
+        if not self._open:
+            if self.scheduler is not None:
+                distributed = distributed_module()
+                self._open.append(distributed.Client(self.scheduler, security=scheduler_security(self.scheduler),
+                                                     set_as_default=False))
+            else:
+                self._open.append(ProcessPoolExecutor(max_workers=self.processes))
+        return self._open[0]
+
+    def close(self, cancel: bool = False) -> None:
+        """Shut the pool (or the Dask client) down; ``cancel``: drop the jobs not yet started."""
+        while self._open:
+            backend = self._open.pop()
+            if isinstance(backend, ProcessPoolExecutor):
+                backend.shutdown(wait=True, cancel_futures=cancel)
+            else:
+                backend.close()
+
+    def submit(self, fn: Callable[[T], R], job: T, on_done: Callable[[], None] | None = None) -> Job:
+        """Start ``fn(job)`` where this executor says and return at once; ``on_done()`` is called when
+        it has finished (in another thread on a pool or a cluster).  Keeps the pool open: use ``with``."""
+        backend = self._backend()
+        if backend is None:
+            return Job(thunk=lambda: _run_here(fn, job, on_done))
+        if isinstance(backend, ProcessPoolExecutor):
+            future = backend.submit(fn, job)
+        else:
+            future = backend.submit(fn, job, pure=False)
+        if on_done is not None:
+            future.add_done_callback(lambda _f: on_done())
+        return Job(future=future)
+
     def map(self, fn: Callable[[T], R], jobs: Iterable[T], desc: str = "jobs",
             on_done: Callable[[], None] | None = None) -> list[R]:
         """``[fn(job) for job in jobs]``, computed where this executor says, in the jobs' order;
         ``on_done()`` is called as each job finishes (e.g. a caller's own progress display)."""
         jobs = list(jobs)
-        bar = _Done(_progress_bar(len(jobs), desc, self.progress), on_done)
-        try:
-            if self.scheduler is not None:
-                return self._on_cluster(fn, jobs, bar)
-            if self.processes == 1 or len(jobs) <= 1:
-                out = []
-                for job in jobs:
-                    out.append(fn(job))
+        bar = _progress_bar(len(jobs), desc, self.progress)
+        lock = threading.Lock()
+
+        def done() -> None:
+            with lock:
+                if bar is not None:
                     bar.update(1)
-                return out
-            return self._on_pool(fn, jobs, bar)
+                if on_done is not None:
+                    on_done()
+
+        temporary = not self._open and not self.serial and len(jobs) > 1
+        if not self.serial and not temporary and not self._open:   # one job: here, no pool started
+            return [_run_here(fn, job, done) for job in jobs]
+        submitted: list[Job] = []
+        try:
+            submitted = [self.submit(fn, job, done) for job in jobs]
+            return [j.result() for j in submitted]
+        except BaseException:
+            for j in submitted:
+                j.cancel()
+            raise
         finally:
-            bar.close()
+            if temporary:
+                self.close(cancel=True)
+            if bar is not None:
+                bar.close()
 
-    def _on_pool(self, fn: Callable[[T], R], jobs: Sequence[T], bar) -> list[R]:
-        results: dict[int, R] = {}
-        with ProcessPoolExecutor(max_workers=min(self.processes, len(jobs))) as pool:
-            pending = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        results[pending.pop(fut)] = fut.result()
-                        bar.update(1)
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                raise
-        return [results[i] for i in range(len(jobs))]
 
-    def _on_cluster(self, fn: Callable[[T], R], jobs: Sequence[T], bar) -> list[R]:
-        distributed = distributed_module()
-        with distributed.Client(self.scheduler, security=scheduler_security(self.scheduler),
-                                set_as_default=False) as client:
-            futures = client.map(fn, jobs, pure=False)
-            results: list[R] = []
-            for fut in futures:             # in order: the bar may lag the cluster, never the result
-                results.append(fut.result())
-                bar.update(1)
-        return results
+class JobGraph:
+    """Jobs submitted to one :class:`Executor` as they are planned, counted on one progress bar
+    (jobs done / jobs submitted so far, tqdm's ETA; on stderr, only when ``progress`` — None: when
+    stderr is a terminal).  A report (or ``report --all``) is one graph: every job is submitted
+    first, the caller does its own work while the workers run, then collects the results."""
+
+    def __init__(self, executor: Executor, desc: str = "jobs", progress: bool | None = None):
+        self.executor = executor
+        self.total = self.finished = 0
+        self._lock = threading.Lock()
+        show = sys.stderr.isatty() if progress is None else progress
+        self._bar = None
+        if show:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=0, desc=desc, unit="job", leave=False, dynamic_ncols=True)
+
+    def submit(self, fn: Callable[[T], R], job: T) -> Job:
+        """:meth:`Executor.submit`, counted."""
+        with self._lock:
+            self.total += 1
+            if self._bar is not None:
+                self._bar.total = self.total
+                self._bar.refresh()
+        return self.executor.submit(fn, job, self._done)
+
+    def here(self, thunk: Callable[[], R]) -> Job:
+        """A counted job run in this process when its result is asked for (e.g. a law that has no
+        source for a worker to rebuild it from)."""
+        with self._lock:
+            self.total += 1
+            if self._bar is not None:
+                self._bar.total = self.total
+        return Job(thunk=lambda: _run_here(lambda _none: thunk(), None, self._done))
+
+    def _done(self) -> None:
+        with self._lock:
+            self.finished += 1
+            if self._bar is not None:
+                self._bar.update(1)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def __enter__(self) -> "JobGraph":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

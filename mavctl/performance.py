@@ -52,8 +52,9 @@ from .closed_loop import SimulationOptions
 from .controllers import ControllerSpec, load_spec
 from .errors import ArgumentError
 from .metrics import METRIC_UNITS, Metrics
+from .jobs import Job, JobGraph
 from .performance_sample import (Campaign, PerformanceSample, SampleRun, map_samples, metric_fields,
-                                 nominal_controller, sample_performance)
+                                 nominal_controller, sample_job, sample_performance)
 from .perturbation import QUANTITIES, Perturbation, draw, load_perturbation
 from .robustness import check_samples
 from .scenarios import Scenario, load_scenarios
@@ -248,6 +249,48 @@ def performance_campaigns(vehicle: Vehicle | str, specs: Sequence[ControllerSpec
     """:func:`performance_monte_carlo` of several controllers over the same perturbed vehicles (the
     same seed draws the same vehicles for each), one job per vehicle: its trim and plant are built
     once and flown by every controller.  Each result equals that controller's own campaign."""
+    workers = _workers(workers)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    plan = _plan(vehicle, specs, samples, scenarios, fidelities, perturbation, seed, redesign, options)
+    names = ", ".join(s.name for s in plan.specs)
+    bar = tqdm(total=plan.samples, desc=f"performance Monte Carlo {plan.vehicle.name}/{names}",
+               unit="sample") if progress is True else None
+    done = [0]
+
+    def advance() -> None:
+        done[0] += 1
+        if bar is not None:
+            bar.update(1)
+        elif callable(progress):
+            progress(done[0], plan.samples)
+
+    try:
+        per_vehicle = map_samples(plan.jobs, workers, scheduler, advance)
+    finally:
+        if bar is not None:
+            bar.close()
+    return _results(plan, per_vehicle)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """A campaign checked and drawn: the per-vehicle jobs and what the results need."""
+
+    vehicle: Vehicle
+    specs: tuple[ControllerSpec, ...]
+    samples: int
+    seed: int
+    scenarios: tuple[Scenario, ...]
+    fidelities: tuple[str, ...]
+    table: Perturbation
+    redesign: bool
+    jobs: tuple
+
+
+def _plan(vehicle, specs, samples, scenarios, fidelities, perturbation, seed, redesign, options) -> _Plan:
+    """Check everything before any compute (a spec that cannot be designed on the nominal vehicle: one
+    error, before any sample) and draw every sample."""
     samples = check_samples(samples)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= 2**32 - 1:
         raise ArgumentError(f"performance Monte Carlo: seed must be a whole number in [0, 2**32 - 1], got {seed!r}")
@@ -262,34 +305,43 @@ def performance_campaigns(vehicle: Vehicle | str, specs: Sequence[ControllerSpec
     table = load_perturbation(perturbation)
     table.check(nominal_vehicle)
     chosen = _scenarios(scenarios)
-    workers = _workers(workers)
-    if scheduler is not None:
-        check_scheduler(scheduler)
     campaigns = tuple(Campaign(vehicle=nominal_vehicle, spec=spec, scenarios=chosen, fidelities=fidelities,
                                redesign=bool(redesign), options=options) for spec in specs)
     if not redesign:
-        for campaign in campaigns:   # a spec that cannot be designed on the nominal vehicle: one error, before any sample
+        for campaign in campaigns:
             nominal_controller(campaign)
-    jobs = [(campaigns, i, draw(table, nominal_vehicle, int(seed), i)) for i in range(samples)]
-    names = ", ".join(s.name for s in specs)
-    bar = tqdm(total=samples, desc=f"performance Monte Carlo {nominal_vehicle.name}/{names}",
-               unit="sample") if progress is True else None
-    done = [0]
+    jobs = tuple((campaigns, i, draw(table, nominal_vehicle, int(seed), i)) for i in range(samples))
+    return _Plan(nominal_vehicle, tuple(specs), samples, int(seed), chosen, fidelities, table, bool(redesign), jobs)
 
-    def advance() -> None:
-        done[0] += 1
-        if bar is not None:
-            bar.update(1)
-        elif callable(progress):
-            progress(done[0], samples)
 
-    try:
-        per_vehicle = map_samples(jobs, workers, scheduler, advance)
-    finally:
-        if bar is not None:
-            bar.close()
-    return tuple(_campaign_result(spec, [r[k] for r in per_vehicle], samples, int(seed), chosen, fidelities, table,
-                                  nominal_vehicle, bool(redesign)) for k, spec in enumerate(specs))
+def _results(plan: _Plan, per_vehicle: Sequence[tuple[PerformanceSample, ...]]) -> tuple[PerformanceMonteCarlo, ...]:
+    return tuple(_campaign_result(spec, [r[k] for r in per_vehicle], plan.samples, plan.seed, plan.scenarios,
+                                  plan.fidelities, plan.table, plan.vehicle, plan.redesign)
+                 for k, spec in enumerate(plan.specs))
+
+
+@dataclass
+class PendingPerformance:
+    """Campaigns whose samples are submitted (:func:`submit_performance`), not yet collected."""
+
+    plan: _Plan
+    jobs: list[Job]
+
+
+def submit_performance(vehicle: Vehicle | str, specs: Sequence[ControllerSpec | str], samples: int, graph: JobGraph,
+                       scenarios: Sequence[Scenario | str] | None = None,
+                       fidelities: Sequence[str] = DEFAULT_FIDELITIES, perturbation: Perturbation | str | None = None,
+                       seed: int = 0, *, redesign: bool = False,
+                       options: SimulationOptions = SimulationOptions()) -> PendingPerformance:
+    """:func:`performance_campaigns`' samples submitted to ``graph`` (one job per perturbed vehicle);
+    :func:`finish_performance` collects them into the same results."""
+    plan = _plan(vehicle, specs, samples, scenarios, fidelities, perturbation, seed, redesign, options)
+    return PendingPerformance(plan, [graph.submit(sample_job, job) for job in plan.jobs])
+
+
+def finish_performance(pending: PendingPerformance) -> tuple[PerformanceMonteCarlo, ...]:
+    """The campaigns of :func:`submit_performance`, one per spec (waiting for the samples)."""
+    return _results(pending.plan, [j.result() for j in pending.jobs])
 
 
 def _campaign_result(spec: ControllerSpec, results: list[PerformanceSample], samples: int, seed: int,

@@ -31,7 +31,7 @@ from .jobs import MAX_WORKERS, Executor, worker_cache
 from .vehicle import Vehicle
 
 __all__ = ["Campaign", "PerformanceSample", "Retimed", "SampleRun", "map_samples", "metric_fields",
-           "nominal_controller", "sample_performance"]
+           "nominal_controller", "sample_job", "sample_performance"]
 
 
 def metric_fields() -> tuple[str, ...]:
@@ -177,7 +177,7 @@ def sample_performance(campaign: Campaign, index: int, parameters: tuple[tuple[s
                              trim_value=plant.trim.value, peak_attitude_ratio=float(ratio), runs=runs)
 
 
-def _job(args: tuple[tuple[Campaign, ...], int, tuple[tuple[str, float], ...]]) -> tuple[PerformanceSample, ...]:
+def sample_job(args: tuple[tuple[Campaign, ...], int, tuple[tuple[str, float], ...]]) -> tuple[PerformanceSample, ...]:
     """One perturbed vehicle flown by every campaign's controller (its plants built once)."""
     campaigns, index, parameters = args
     plants: dict = {}
@@ -188,4 +188,4 @@ def map_samples(jobs: list, workers: int, scheduler: str | None, advance: Callab
     """The samples of ``jobs``, in order: here, in a local pool of ``workers``, or on a Dask cluster
     (the job graph's executor, :class:`mavctl.jobs.Executor`)."""
     executor = Executor(workers=max(1, min(workers, MAX_WORKERS)), scheduler=scheduler, progress=False)
-    return executor.map(_job, jobs, desc="performance Monte Carlo", on_done=advance)
+    return executor.map(sample_job, jobs, desc="performance Monte Carlo", on_done=advance)

@@ -15,7 +15,6 @@ first and must be trusted — the campaign and its results travel by pickle.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -26,9 +25,10 @@ from tqdm import tqdm
 from .closed_form import flapping_damping
 from .controllers.base import Controller, augment_with_integrators
 from .errors import ArgumentError
+from .jobs import MAX_WORKERS, Executor
 from .linear import hover_matrix
 from .plant import Plant
-from .scheduler import MAX_SAMPLES, check_scheduler, distributed_module, scheduler_security
+from .scheduler import MAX_SAMPLES, check_scheduler
 from .signals import STATES
 from .vehicle import Vehicle
 
@@ -224,52 +224,20 @@ def draw_factors(nom: NominalLoop, samples: int, spread: float, seed: int) -> li
     return [f for chunk in _factor_chunks(nom, samples, spread, seed, max(samples, 1)) for f in chunk]
 
 
-class _Evaluator:
-    """Evaluates chunks of samples in order: on a Dask cluster, a local pool, or here (a context manager)."""
-
-    def __init__(self, nom: NominalLoop, workers: int | None, scheduler: str | None, serial: bool, bar):
-        self.nom, self.bar, self._client, self._pool = nom, bar, None, None
-        if scheduler is not None:
-            self._client = distributed_module().Client(scheduler, security=scheduler_security(scheduler))
-        elif not serial:
-            self._pool = ProcessPoolExecutor(max_workers=workers)
-
-    def __enter__(self) -> "_Evaluator":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._client is not None:
-            self._client.close()
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-
-    def values(self, batches: list[list[SampleFactors]]) -> list[float]:
-        """The measure of every sample of ``batches``, in order."""
-        if self._client is not None:
-            from distributed import as_completed
-
-            results: dict[int, list[float]] = {}
-            futures = {self._client.submit(_batch, (self.nom, b), pure=False): i for i, b in enumerate(batches)}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                self._advance(len(results[futures[fut]]))
-            return [x for i in range(len(batches)) for x in results[i]]
-        out: list[float] = []
-        runs = self._pool.map(_batch, [(self.nom, b) for b in batches]) if self._pool else map(
-            _batch, [(self.nom, b) for b in batches])
-        for res in runs:
-            out += res
-            self._advance(len(res))
-        return out
-
-    def _advance(self, n: int) -> None:
-        if self.bar:
-            self.bar.update(n)
+def _executor(workers: int | None, scheduler: str | None, serial: bool, executor: Executor | None) -> Executor:
+    """Where the chunks run: the Dask cluster, else here (``serial``), else ``executor`` or a local pool."""
+    if scheduler is not None:
+        return Executor(scheduler=scheduler, progress=False)
+    if serial:
+        return Executor(workers=1, progress=False)
+    if executor is not None:
+        return executor
+    return Executor(workers=None if workers is None else min(workers, MAX_WORKERS), progress=False)
 
 
 def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int = 500, spread: float = 0.2,
                 seed: int = 0, workers: int | None = None, scheduler: str | None = None,
-                progress: bool = False, batch_size: int = 50) -> MonteCarloResult:
+                progress: bool = False, batch_size: int = 50, executor: Executor | None = None) -> MonteCarloResult:
     """Fraction of ±``spread`` parameter perturbations that the nominal gain keeps stable.
 
     Parameters
@@ -282,6 +250,8 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
     scheduler : address of a Dask scheduler (``tcp://`` or ``tls://``, e.g. "tcp://10.0.0.5:8786"): run
         the campaign there (checked first, :func:`check_scheduler`; it must be trusted)
     progress : show a tqdm progress bar
+    executor : an open :class:`~mavctl.jobs.Executor` for a campaign beyond :data:`IN_PROCESS_SAMPLES`
+        (instead of a pool of ``workers``)
 
     The samples are drawn and evaluated :data:`CHUNK_SAMPLES` at a time, so memory stays bounded;
     the result is the same as drawing them all up front.
@@ -299,11 +269,15 @@ def monte_carlo(controller: Controller, plant: Plant | None = None, samples: int
     values: list[float] = []
     candidates: dict[int, SampleFactors] = {}     # per chunk, its worst sample (the first of the largest)
     serial = workers in (0, 1) or samples <= max(batch_size, IN_PROCESS_SAMPLES)
-    with _Evaluator(nom, workers, scheduler, serial, bar) as evaluator:
+    with _executor(workers, scheduler, serial, executor) as ex:
         for factors in _factor_chunks(nom, samples, spread, seed, chunk):
-            vals = evaluator.values([factors[i:i + batch_size] for i in range(0, len(factors), batch_size)])
+            batches = ex.map(_batch, [(nom, factors[i:i + batch_size]) for i in range(0, len(factors), batch_size)],
+                             desc="Monte Carlo")
+            vals = [x for b in batches for x in b]
             candidates[len(values)] = factors[int(np.argmax(vals))]
             values += vals
+            if bar:
+                bar.update(len(vals))
     if bar:
         bar.close()
     vals = np.array(values)

@@ -15,8 +15,6 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-from tqdm import tqdm
-
 from .closed_loop import FIDELITIES, Run, SimulationOptions, simulate
 from .controllers.base import Controller
 from .errors import ArgumentError
@@ -26,7 +24,9 @@ from ._schema import shown_text
 from .metrics import Failure, Metrics, compute_metrics, fidelity_difference, verdict
 from .plant import Plant, build_plant
 from .margins import Margins, loop_margins
+from .jobs import Executor, Job, JobGraph
 from .robustness import MonteCarloResult, check_samples, monte_carlo
+from .sources import LawSource
 from .scheduler import check_scheduler
 from .scenarios import Scenario, load_scenarios
 from .signals import INPUT_UNITS, STATE_UNITS, STATES
@@ -111,53 +111,122 @@ class Verification:
             "options": options}, VERIFY_SCHEMA)
 
 
-def _run_all(controller: Controller, scenarios: Sequence[Scenario], fidelities: Sequence[str],
-             options: SimulationOptions, progress: bool) -> list[RunResult]:
-    """Every scenario at every fidelity, with its metrics and verdict."""
-    plant = controller.plant
-    jobs = [(s, f) for s in scenarios for f in fidelities]
-    bar = tqdm(total=len(jobs), desc=f"verify {plant.vehicle.name}/{controller.name}", unit="run") if progress else None
-    runs: list[RunResult] = []
-    for scenario, fidelity in jobs:
-        run = simulate(controller, scenario, fidelity, options=options)
-        m = compute_metrics(run, plant)
-        v = verdict(m, run)
-        runs.append(RunResult(scenario.name, fidelity, v.passed, v.failures, m, run))
-        if bar:
-            bar.update(1)
-    if bar:
-        bar.close()
-    return runs
+@dataclass(frozen=True)
+class RunJob:
+    """One closed-loop run of a verification, for a worker: the law's source, the scenario, the
+    fidelity and the options (small and picklable)."""
+
+    source: LawSource
+    scenario: Scenario
+    fidelity: str
+    options: SimulationOptions
 
 
-def _compare_fidelities(controller: Controller, scenarios: Sequence[Scenario], runs: list[RunResult],
-                        options: SimulationOptions) -> list[FidelityComparison]:
+def _result(law: Any, plant: Plant, scenario: Scenario, fidelity: str, options: SimulationOptions) -> RunResult:
+    run = simulate(law, scenario, fidelity, plant=plant, options=options)
+    m = compute_metrics(run, plant)
+    v = verdict(m, run)
+    return RunResult(scenario.name, fidelity, v.passed, v.failures, m, run)
+
+
+def run_job(job: RunJob) -> RunResult:
+    """The job of one run: the law rebuilt (once per worker) and the scenario flown at the fidelity."""
+    law, plant = job.source.build()
+    return _result(law, plant, job.scenario, job.fidelity, job.options)
+
+
+def baseline_job(job: RunJob) -> Run:
+    """The undisturbed closed-loop hover of a fidelity comparison (``job.scenario``: the hover)."""
+    law, plant = job.source.build()
+    return simulate(law, job.scenario, job.fidelity, plant=plant, options=job.options)
+
+
+def _hover(scenarios: Sequence[Scenario], fidelities: Sequence[str]) -> Scenario | None:
+    """The resolved baseline of the averaged-vs-resolved comparison: one undisturbed hover as long as
+    the longest scenario run at both (its first beats are a shorter hover's, bit for bit); None if none is."""
+    if "averaged" not in fidelities or "resolved" not in fidelities or not scenarios:
+        return None
+    return Scenario(name="hover", beats=max(s.beats for s in scenarios))
+
+
+@dataclass
+class PendingVerification:
+    """A verification whose runs are submitted (:func:`submit_verification`), not yet collected."""
+
+    law: Any
+    scenarios: list[Scenario]
+    fidelities: tuple[str, ...]
+    options: SimulationOptions
+    runs: list[Job]
+    baseline: Job | None
+
+
+def submit_verification(law: Any, scenarios: Sequence[Scenario], fidelities: Sequence[str],
+                        options: SimulationOptions, graph: JobGraph) -> PendingVerification:
+    """Submit every scenario × fidelity run of ``law`` (and the hover baseline of the fidelity comparison)
+    to ``graph``: on its workers when the law has a source to rebuild it from (:class:`LawSource`) and the
+    executor is not this process, else here (when collected)."""
+    plant = law.plant
+    source = None if graph.executor.serial else LawSource.of(law, plant)
+    scenarios, fidelities = list(scenarios), tuple(fidelities)
+
+    def submit(fn, job: RunJob) -> Job:
+        if source is None:
+            here = _result if fn is run_job else (lambda law_, plant_, s, f, o: simulate(law_, s, f, plant_, o))
+            return graph.here(lambda: here(law, plant, job.scenario, job.fidelity, job.options))
+        return graph.submit(fn, job)
+
+    runs = [submit(run_job, RunJob(source, s, f, options)) for s in scenarios for f in fidelities]
+    hover = _hover(scenarios, fidelities)
+    baseline = None if hover is None else submit(baseline_job, RunJob(source, hover, "resolved", options))
+    return PendingVerification(law, scenarios, fidelities, options, runs, baseline)
+
+
+def _compare_fidelities(plant: Plant, scenarios: Sequence[Scenario], runs: list[RunResult],
+                        baseline: Run | None) -> list[FidelityComparison]:
     """For each scenario run at both nonlinear fidelities, the difference of the responses
-    (against the resolved model's undisturbed closed-loop hover: one run as long as the longest
-    such scenario serves them all — its first beats are a shorter hover's, bit for bit)."""
+    (against the resolved model's undisturbed closed-loop hover ``baseline``)."""
     by_key = {(r.scenario, r.fidelity): r for r in runs}
     pairs = [(s, by_key[(s.name, "averaged")], by_key[(s.name, "resolved")]) for s in scenarios
              if (s.name, "averaged") in by_key and (s.name, "resolved") in by_key]
-    if not pairs:
+    if not pairs or baseline is None:
         return []
-    hover = Scenario(name="hover", beats=max(s.beats for s, _, _ in pairs))   # the undisturbed hover
-    baseline = simulate(controller, hover, "resolved", options=options)
-    plant = controller.plant
     return [FidelityComparison(scenario=s.name,
                                difference=fidelity_difference(a.run, r.run, plant, resolved_baseline=baseline),
                                difference_raw=fidelity_difference(a.run, r.run, plant), averaged_passed=a.passed,
                                resolved_passed=r.passed) for s, a, r in pairs]
 
 
+def finish_verification(pending: PendingVerification, margins: Margins | None = None,
+                        monte_carlo: MonteCarloResult | None = None) -> Verification:
+    """Collect the runs of :func:`submit_verification` (waiting for them) into a :class:`Verification`."""
+    runs = [j.result() for j in pending.runs]
+    baseline = None if pending.baseline is None else pending.baseline.result()
+    plant = pending.law.plant
+    return Verification(plant=plant.vehicle.name, controller=pending.law.name, runs=runs,
+                        fidelity_comparison=_compare_fidelities(plant, pending.scenarios, runs, baseline),
+                        margins=margins, monte_carlo=monte_carlo, options=pending.options)
+
+
+def check_fidelities(fidelities: Sequence[str]) -> tuple[str, ...]:
+    """``fidelities`` if each is known and there is one, else a one-line error."""
+    bad = [f for f in fidelities if f not in FIDELITIES]
+    if bad or not fidelities:
+        raise ArgumentError(f"fidelity {bad[0] if bad else '(none)'!r} is not known (allowed: {', '.join(FIDELITIES)})")
+    return tuple(fidelities)
+
+
 def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
            fidelities: Sequence[str] = FIDELITIES, options: SimulationOptions = SimulationOptions(),
            margins: bool = True, monte_carlo_samples: int = 0, spread: float = 0.2, workers: int | None = None,
-           scheduler: str | None = None, progress: bool = False, truth: Plant | None = None) -> Verification:
+           scheduler: str | None = None, progress: bool = False, truth: Plant | None = None,
+           executor: Executor | None = None) -> Verification:
     """Verify a controller in closed loop.
 
     Parameters
     ----------
-    controller : Controller — designed on its plant (the linear fidelity simulates that plant)
+    controller : Controller — designed on its plant (the linear fidelity simulates that plant); or any
+        control law (one without a :class:`~mavctl.sources.LawSource` runs here)
     scenarios : list of Scenario — default :func:`mavctl.scenarios.load_scenarios` ()
     fidelities : subset of ("linear", "averaged", "resolved")
     options : SimulationOptions — input delay, sensor noise, seed
@@ -165,30 +234,33 @@ def verify(controller: Controller, scenarios: Sequence[Scenario] | None = None,
     monte_carlo_samples : 0 for none; else the campaign size (± ``spread`` on mass, inertia,
         stability and control derivatives of the blade-element linear plant)
     workers, scheduler : local processes, or a Dask scheduler address (``tcp://`` or ``tls://``; checked
-        with :func:`mavctl.scheduler.check_scheduler` before any compute), for the Monte Carlo
+        with :func:`mavctl.scheduler.check_scheduler` before any compute): the runs (workers None: here)
+        and the Monte Carlo (workers None: every core beyond :data:`~mavctl.robustness.IN_PROCESS_SAMPLES`)
+    executor : an open :class:`~mavctl.jobs.Executor` to run on instead (e.g. shared with other calls)
     truth : Plant, optional — the blade-element plant for the Monte Carlo (built if needed)
+
+    The runs are the same, bit for bit, wherever they run (workers rebuild the law from its spec).
     """
     scenarios = load_scenarios() if scenarios is None else list(scenarios)
-    bad = [f for f in fidelities if f not in FIDELITIES]
-    if bad or not fidelities:
-        raise ArgumentError(f"fidelity {bad[0] if bad else '(none)'!r} is not known (allowed: {', '.join(FIDELITIES)})")
-    if monte_carlo_samples:                  # before any compute: the campaign size and the scheduler
+    fidelities = check_fidelities(fidelities)
+    if monte_carlo_samples:                  # before any compute: the campaign size
         check_samples(monte_carlo_samples)
-        if scheduler is not None:
-            check_scheduler(scheduler)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    ex = executor if executor is not None else Executor(workers=max(1, workers or 1), scheduler=scheduler,
+                                                         progress=False)
     plant = controller.plant
-    runs = _run_all(controller, scenarios, fidelities, options, progress)
-    comparison = _compare_fidelities(controller, scenarios, runs, options)
-    mar = loop_margins(controller) if margins else None
-    mc = None
-    if monte_carlo_samples:
-        if truth is None:
-            truth = build_plant(plant.vehicle, method="blade-element", model=plant.model, trim=plant.trim)
-        mc = monte_carlo(controller, truth, samples=monte_carlo_samples, spread=spread, workers=workers,
-                         scheduler=scheduler, progress=progress)
-    return Verification(plant=plant.vehicle.name, controller=controller.name, runs=runs,
-                        fidelity_comparison=comparison, margins=mar, monte_carlo=mc, options=options)
-
+    with ex, JobGraph(ex, f"verify {plant.vehicle.name}/{getattr(controller, 'name', '')}",
+                      progress=progress or False) as graph:
+        pending = submit_verification(controller, scenarios, fidelities, options, graph)
+        mar = loop_margins(controller) if margins else None
+        mc = None
+        if monte_carlo_samples:
+            if truth is None:
+                truth = build_plant(plant.vehicle, method="blade-element", model=plant.model, trim=plant.trim)
+            mc = monte_carlo(controller, truth, samples=monte_carlo_samples, spread=spread, workers=workers,
+                             scheduler=scheduler, progress=progress, executor=executor)
+        return finish_verification(pending, mar, mc)
 
 
 # -- time series out ----------------------------------------------------------------------
