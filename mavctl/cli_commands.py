@@ -177,9 +177,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
         law = load(export_dir, controller)
     law = hardware(law)
-    result = verify(law, scenarios, fidelities, options, margins=not args.no_margins,
-                    monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
-                    scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty())
+    from .jobs import Executor
+
+    with Executor(workers=args.workers, scheduler=args.scheduler, progress=False) as executor:
+        result = verify(law, scenarios, fidelities, options, margins=not args.no_margins,
+                        monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
+                        scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty(), executor=executor)
     differences = None
     if args.compare_impl:
         from .sil import compare
@@ -255,6 +258,20 @@ def _performance_campaign(args: argparse.Namespace, scenarios, options):
 
 # -- report ---------------------------------------------------------------------------
 
+def _report_hardware(args: argparse.Namespace):
+    """``--sensors FILE|default|none`` and ``--actuators FILE`` of ``report``, validated before any compute
+    (returns what :func:`mavctl.report.write_reports` takes: the keywords, paths for hashing)."""
+    if args.sensors not in ("default", "none"):
+        from .sensors import load_sensors
+
+        load_sensors(args.sensors)
+    if args.actuators is not None:
+        from .actuators import load_actuators
+
+        load_actuators(args.actuators)
+    return args.sensors, args.actuators
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     targets = report_targets(args.plant, args.all, args.output)
     fidelities = parse_fidelities(args.fidelity)
@@ -263,22 +280,25 @@ def cmd_report(args: argparse.Namespace) -> int:
         from .scenarios import load_scenarios
 
         load_scenarios(args.scenarios)  # a bad scenario file is refused before any compute
+    sensors, actuators = _report_hardware(args)
     from .provenance import cli_command_line
-    from .report import write_report  # after the checks: it imports matplotlib and the whole pipeline
+    from .report import write_reports  # after the checks: it imports matplotlib and the whole pipeline
 
     progress = sys.stderr.isatty() and not args.quiet
-    for plant, path in targets:
-        start = time.perf_counter()
-        created = not path.parent.exists()
-        if progress:
-            sys.stderr.write(f"mavctl report: {plant} ...\n")
-        write_report(plant, specs=args.controller, path=path if args.output is not None else None,
-                     fidelities=fidelities, scenarios=args.scenarios, monte_carlo_samples=args.monte_carlo,
-                     progress=progress, workers=args.workers, envelope=args.envelope,
-                     performance_samples=args.performance_samples, scheduler=args.scheduler,
-                     command_line=cli_command_line(sys.argv))
-        note = f"; created {path.parent}/" if created else ""
-        print(f"{path}  ({time.perf_counter() - start:.1f} s{note})")
+    start = time.perf_counter()
+    created = [not path.parent.exists() for _plant, path in targets]
+    if progress:
+        sys.stderr.write(f"mavctl report: {', '.join(plant for plant, _ in targets)} (one job graph) ...\n")
+    outs = write_reports([plant for plant, _ in targets], specs=args.controller,
+                         paths=[path if args.output is not None else None for _plant, path in targets],
+                         fidelities=fidelities, scenarios=args.scenarios, monte_carlo_samples=args.monte_carlo,
+                         progress=progress, workers=args.workers, envelope=args.envelope,
+                         performance_samples=args.performance_samples, scheduler=args.scheduler,
+                         command_line=cli_command_line(sys.argv), sensors=sensors, actuators=actuators)
+    elapsed = time.perf_counter() - start
+    for path, new in zip(outs, created):
+        note = f"; created {path.parent}/" if new else ""
+        print(f"{path}  ({elapsed:.1f} s{note})")
     return 0
 
 

@@ -135,7 +135,7 @@ def _add_verify(sub) -> None:
                    help=f"Monte Carlo samples over parameter uncertainty, 0 … {MAX_SAMPLES} (default 0: none)")
     p.add_argument("--spread", type=real(0.0, 1.0, hi_open=True), default=0.2,
                    help="Monte Carlo relative spread in [0, 1) (default 0.2 = ±20%%)")
-    _executor_arguments(p, None, "the Monte Carlo campaigns", "all cores")
+    _executor_arguments(p, None, "the runs (scenario × fidelity) and the Monte Carlo campaigns", "all cores")
     p.add_argument("--controller-impl", nargs="+", default=["python"], metavar=("IMPL", "DIR"),
                    help="which implementation runs in the closed loop: python (default), or c DIR: the C "
                         "exported by mavctl export into DIR, compiled with gcc and loaded with ctypes (refused "
@@ -201,8 +201,16 @@ def _add_report(sub) -> None:
     p.add_argument("--performance-samples", type=integer(0, MAX_SAMPLES), default=20, metavar="N",
                    help=f"samples of the Monte Carlo on performance per controller, 0 … {MAX_SAMPLES} "
                         "(default 20; 0: off)")
-    _executor_arguments(p, None, "the Monte Carlo campaigns and the envelope",
-                        "all cores for the Monte Carlo, 1 for the envelope")
+    _executor_arguments(p, None, "the report's job graph (verification runs, envelope points, output-feedback "
+                        "runs, performance samples; --all: every vehicle in one graph)", "all cores")
+    p.add_argument("--sensors", default="default", metavar="FILE|default|none",
+                   help="output feedback: also run each controller (that does not already run on an estimate) "
+                        "on the steady-state Kalman estimate from these sensors at the linear and averaged "
+                        "fidelities ('default': mavctl/data/default_sensors.toml, the default; 'none': off; a "
+                        "file is hashed in the provenance)")
+    p.add_argument("--actuators", default=None, metavar="FILE",
+                   help="actuator dynamics of FILE (an [actuators] table) between every controller and the "
+                        "vehicle in the report's runs (hashed in the provenance; default: ideal actuators)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=commands.cmd_report)
 

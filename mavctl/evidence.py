@@ -187,11 +187,11 @@ def _timing_scenario(scenarios: Sequence[Scenario]) -> Scenario:
     return next((s for s in scenarios if isinstance(s, PositionStepScenario)), scenarios[0])
 
 
-def _envelope_request(scenarios: Sequence[Scenario]) -> EnvelopeRequest:
+def _envelope_request(scenarios: Sequence[Scenario], directions: tuple[str, ...] | None) -> EnvelopeRequest:
     own = any(type(s) is GustScenario for s in scenarios)
     return EnvelopeRequest(ENVELOPE_FAMILIES, (ENVELOPE_FIDELITY,), tuple(scenarios) if own else None,
                            "gust template: the report's first gust scenario" if own else
-                           "gust template: the shipped default gust (the report's scenarios have none)")
+                           "gust template: the shipped default gust (the report's scenarios have none)", directions)
 
 
 @dataclass(frozen=True)
@@ -205,6 +205,7 @@ class _Options:
     time_steps: bool
     sensors: SensorSet | None
     actuators: ActuatorSet | None
+    envelope_directions: tuple[str, ...] | None = None
 
 
 def _main_work(j: ControllerJobs, scenarios: Sequence[Scenario], o: _Options) -> dict[str, Any]:
@@ -313,7 +314,7 @@ class _Prepared:
 
 
 def _prepare(vehicle, specs, fidelities, scenarios, monte_carlo_samples, envelope, performance_samples,
-             perturbation, seed, command_line, time_steps, sensors, actuators) -> _Prepared:
+             perturbation, seed, command_line, time_steps, sensors, actuators, envelope_directions) -> _Prepared:
     v = load_vehicle(vehicle)
     specs = list(specs) if specs else bundled_specs()
     if not specs:
@@ -325,7 +326,7 @@ def _prepare(vehicle, specs, fidelities, scenarios, monte_carlo_samples, envelop
         raise ArgumentError("no scenarios to report on")
     sensor_set, actuator_set, hardware_files = _hardware(sensors, actuators)
     o = _Options(fidelities, monte_carlo_samples, performance_samples, envelope, perturbation, seed, time_steps,
-                 sensor_set, actuator_set)
+                 sensor_set, actuator_set, None if envelope_directions is None else tuple(envelope_directions))
     inputs = [("vehicle", v.path or v.name, Path(v.path) if v.path and Path(v.path).is_file() else None)]
     inputs += [("spec", str(s.path), Path(s.path) if s.path else None) for s in loaded]
     inputs.append(scenario_file)
@@ -344,7 +345,7 @@ def _submit(p: _Prepared, graph: JobGraph) -> tuple[Plant, VehicleJobs]:
     perf = PerformanceRequest(o.performance_samples, fids, o.perturbation, o.seed) if o.performance_samples else None
     of = None if o.sensors is None else OutputFeedbackRequest(o.sensors, o.seed, OUTPUT_FEEDBACK_FIDELITIES)
     jobs = submit_vehicle(graph, p.vehicle, p.specs, plant, p.scenarios, o.fidelities,
-                          envelope=_envelope_request(p.scenarios) if o.envelope else None, sensors=of,
+                          envelope=_envelope_request(p.scenarios, o.envelope_directions) if o.envelope else None, sensors=of,
                           actuators=o.actuators, performance=perf)
     return plant, jobs
 
@@ -374,12 +375,13 @@ def gather_all(vehicles: Sequence[Vehicle | str], specs: Sequence[str] | None = 
                envelope: bool = True, performance_samples: int = 20, scheduler: str | None = None,
                perturbation: str | Path | None = None, seed: int = 0, command_line: str | None = None,
                time_steps: bool = True, sensors: Any = None, actuators: Any = None,
-               executor: Executor | None = None) -> list[ReportData]:
+               executor: Executor | None = None, envelope_directions: Sequence[str] | None = None) -> list[ReportData]:
     """:func:`gather` of several vehicles as ONE job graph on one executor (one pool): every report is
     checked, then every vehicle's jobs are submitted, then each report's own work is done here while
     the workers run, then the results are collected.  One progress bar counts every job."""
     prepared = [_prepare(v, specs, fidelities, scenarios, monte_carlo_samples, envelope, performance_samples,
-                         perturbation, seed, command_line, time_steps, sensors, actuators) for v in vehicles]
+                         perturbation, seed, command_line, time_steps, sensors, actuators, envelope_directions)
+                for v in vehicles]
     ex = executor if executor is not None else Executor(workers=workers, scheduler=scheduler, progress=False)
     desc = "report " + (prepared[0].vehicle.name if len(prepared) == 1 else f"--all ({len(prepared)} vehicles)")
     with ex, JobGraph(ex, desc, progress=progress) as graph:
@@ -392,15 +394,18 @@ def gather(vehicle: Vehicle | str, specs: Sequence[str] | None = None, fidelitie
            progress: bool | None = False, workers: int | None = None, *, envelope: bool = True,
            performance_samples: int = 20, scheduler: str | None = None, perturbation: str | Path | None = None,
            seed: int = 0, command_line: str | None = None, time_steps: bool = True, sensors: Any = None,
-           actuators: Any = None, executor: Executor | None = None) -> ReportData:
+           actuators: Any = None, executor: Executor | None = None,
+           envelope_directions: Sequence[str] | None = None) -> ReportData:
     """Compute everything a report shows (no plotting), as one job graph (:mod:`mavctl.report_graph`).
 
     Parameters are those of :func:`mavctl.report.write_report` (but ``sensors`` defaults to None here:
     no output-feedback runs); ``progress`` shows the graph's bar on stderr (jobs done / total);
-    ``executor`` an open :class:`~mavctl.jobs.Executor` to run on instead of ``workers``/``scheduler``.
+    ``executor`` an open :class:`~mavctl.jobs.Executor` to run on instead of ``workers``/``scheduler``;
+    ``envelope_directions`` the envelope's gust directions (None: ±x, ±y, ±z).
     """
     (data,) = gather_all([vehicle], specs, fidelities, scenarios, monte_carlo_samples, progress, workers,
                          envelope=envelope, performance_samples=performance_samples, scheduler=scheduler,
                          perturbation=perturbation, seed=seed, command_line=command_line, time_steps=time_steps,
-                         sensors=sensors, actuators=actuators, executor=executor)
+                         sensors=sensors, actuators=actuators, executor=executor,
+                         envelope_directions=envelope_directions)
     return data

@@ -22,14 +22,15 @@ step times and the command line).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import matplotlib
 from matplotlib.backends.backend_pdf import PdfPages
 
 from ._output import report_path, write_atomically
 from ._output import default_report_path as default_path  # noqa: F401 - the public name here
-from .evidence import ControllerEvidence, ReportData, gather  # noqa: F401 - the report's data, re-exported
+from .evidence import ControllerEvidence, ReportData, gather, gather_all  # noqa: F401 - the report's data, re-exported
+from .jobs import Executor
 from .report_comparison_pages import comparison_page
 from .report_controller_pages import controller_pages
 from .report_layout import footer
@@ -72,10 +73,11 @@ def render(d: ReportData, path: Path) -> int:
 
 def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, path: str | Path | None = None,
                  fidelities: Sequence[str] = FIDELITIES, scenarios: Sequence[Scenario] | str | Path | None = None,
-                 monte_carlo_samples: int = 200, progress: bool = False, workers: int | None = None, *,
+                 monte_carlo_samples: int = 200, progress: bool | None = False, workers: int | None = None, *,
                  envelope: bool = True, performance_samples: int = 20, scheduler: str | None = None,
                  perturbation: str | Path | None = None, seed: int = 0, command_line: str | None = None,
-                 time_steps: bool = True) -> Path:
+                 time_steps: bool = True, sensors: Any = "default", actuators: Any = None,
+                 executor: Executor | None = None) -> Path:
     """Compute the evidence and write the PDF atomically; returns its path.
 
     Parameters
@@ -88,21 +90,43 @@ def write_report(vehicle: Vehicle | str, specs: Sequence[str] | None = None, pat
     scenarios : a list of scenarios, or a scenario file's path (hashed in the provenance); default the
         shipped scenarios
     monte_carlo_samples : eigenvalue Monte Carlo samples per controller (0: none)
+    progress : one bar on stderr counting the report's jobs (None: when stderr is a terminal)
     envelope : compute each controller's gust-tolerance envelope (linear fidelity, 1-cosine gusts along
         ±x, ±y, ±z over 5–100 wingbeats)
     performance_samples : samples of the Monte Carlo on performance per controller (0: none)
-    workers, scheduler : local processes or a Dask scheduler address for the campaigns and the envelope
-        (workers None: all cores for the Monte Carlo, one process for the envelope)
+    workers, scheduler : the job graph's executor: local processes (None: every core; 1: this process)
+        or a Dask scheduler address; the report is the same wherever its jobs run
     perturbation : the TOML table of the performance Monte Carlo's distributions (default its own)
-    seed : of the performance Monte Carlo
+    seed : of the performance Monte Carlo and of the output-feedback sensor noise
     command_line : the command as run, for the provenance (None: "python API")
     time_steps : measure the median time of a controller step (the only number that differs between
         runs of the same inputs; off: the report's text is reproducible exactly)
+    sensors : the output-feedback runs' sensors: "default" (the shipped set,
+        :func:`mavctl.sensors.load_sensors` (None)), a sensor file's path (hashed in the provenance), a
+        SensorSet, or "none"/None (off)
+    actuators : an actuator file's path (hashed) or an ActuatorSet: every closed-loop run of the report
+        flies the controllers behind them (None: ideal actuators)
+    executor : an open :class:`~mavctl.jobs.Executor` to run on instead of ``workers``/``scheduler``
     """
-    out = report_path(vehicle, path)
-    v = load_vehicle(vehicle)
-    data = gather(v, specs, fidelities, scenarios, monte_carlo_samples, progress, workers, envelope=envelope,
-                  performance_samples=performance_samples, scheduler=scheduler, perturbation=perturbation,
-                  seed=seed, command_line=command_line, time_steps=time_steps)
-    write_atomically(out, lambda tmp: render(data, tmp), create_parent=path is None)
+    (out,) = write_reports([vehicle], specs, [path], fidelities, scenarios, monte_carlo_samples, progress, workers,
+                           envelope=envelope, performance_samples=performance_samples, scheduler=scheduler,
+                           perturbation=perturbation, seed=seed, command_line=command_line, time_steps=time_steps,
+                           sensors=sensors, actuators=actuators, executor=executor)
     return out
+
+
+def write_reports(vehicles: Sequence[Vehicle | str], specs: Sequence[str] | None = None,
+                  paths: Sequence[str | Path | None] | None = None, fidelities: Sequence[str] = FIDELITIES,
+                  scenarios: Sequence[Scenario] | str | Path | None = None, monte_carlo_samples: int = 200,
+                  progress: bool | None = False, workers: int | None = None, **options: Any) -> list[Path]:
+    """:func:`write_report` of several vehicles as ONE job graph on one executor
+    (:func:`mavctl.evidence.gather_all`; ``report --all``); ``paths`` one per vehicle (None: the default);
+    ``options`` the keywords of :func:`write_report`.  Every output path is checked before any compute."""
+    paths = list(paths) if paths is not None else [None] * len(vehicles)
+    outs = [report_path(v, p) for v, p in zip(vehicles, paths)]
+    options.setdefault("sensors", "default")
+    data = gather_all([load_vehicle(v) for v in vehicles], specs, fidelities, scenarios, monte_carlo_samples,
+                      progress, workers, **options)
+    for d, out, p in zip(data, outs, paths):
+        write_atomically(out, lambda tmp, d=d: render(d, tmp), create_parent=p is None)
+    return outs

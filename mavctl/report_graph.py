@@ -43,12 +43,13 @@ __all__ = ["ControllerJobs", "EnvelopeRequest", "OutputFeedbackRequest", "Perfor
 @dataclass(frozen=True)
 class EnvelopeRequest:
     """The envelope a report computes: families, fidelities, and the template scenarios (None: the
-    shipped file's); ``note`` says where the templates came from."""
+    shipped file's); ``note`` says where the templates came from; ``directions`` (None: all)."""
 
     families: tuple[str, ...]
     fidelities: tuple[str, ...]
     scenarios: tuple[Scenario, ...] | None
     note: str
+    directions: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -128,7 +129,7 @@ def submit_controller(graph: JobGraph, v: Vehicle, spec: str, plant: Plant, scen
     else:
         try:
             jobs.envelope = submit_envelope(c, graph, envelope.families, envelope.fidelities,
-                                            scenarios=envelope.scenarios)
+                                            scenarios=envelope.scenarios, directions=envelope.directions)
             jobs.envelope_note = envelope.note
         except MavctlError as exc:
             jobs.envelope_note = f"envelope failed: {exc}"

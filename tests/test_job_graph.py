@@ -1,0 +1,229 @@
+"""The job graph: a report, verify() and the envelope give the same numbers wherever their jobs run
+(this process, a local pool of 2, a Dask LocalCluster), bit for bit; the executor's persistent pool;
+the sources workers rebuild laws from (actuators, sensors) pickle; bad report inputs get one error."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import pickle
+
+import numpy as np
+import pytest
+
+from mavctl.errors import ArgumentError, MavctlError
+from mavctl.jobs import Executor, JobGraph
+
+SPECS = ["lqr", "mpc"]
+SCENARIOS = ("mode2_pitch_oscillation", "step_x", "gust_side")
+#: fields that hold built objects (CasADi, solvers: compared through what they produced) or the
+#: provenance (the command line, versions): not numbers of the report
+SKIP = {"controller", "plant", "model", "provenance"}
+
+
+def _scenarios():
+    from mavctl.scenarios import load_scenarios
+
+    return [s for s in load_scenarios() if s.name in SCENARIOS]
+
+
+def _small_report(**where):
+    from mavctl.evidence import gather
+
+    return gather("fruit_fly", specs=SPECS, fidelities=("linear", "averaged"), scenarios=_scenarios(),
+                  monte_carlo_samples=20, performance_samples=2, time_steps=False, envelope_directions=("+y",),
+                  sensors="default", **where)
+
+
+def assert_same(a, b, where="report"):
+    """``a`` and ``b`` equal field by field: dataclasses recursively, arrays and floats exactly (NaN = NaN)."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), where
+        for f in dataclasses.fields(a):
+            if f.name not in SKIP:
+                assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert a.shape == b.shape and a.dtype == b.dtype, where
+        if a.dtype.kind in "fc":
+            assert np.array_equal(a, b, equal_nan=True), where
+        else:
+            assert np.array_equal(a, b), where
+    elif isinstance(a, (list, tuple)):
+        assert type(a) is type(b) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, float):
+        assert a == b or (math.isnan(a) and math.isnan(b)), f"{where}: {a!r} != {b!r}"
+    else:
+        assert a == b, f"{where}: {a!r} != {b!r}"
+
+
+def test_assert_same_finds_a_difference():
+    """The comparison can fail: one changed bit in one array, one changed float."""
+    x = np.linspace(0, 1, 5)
+    y = x.copy()
+    y[3] = np.nextafter(y[3], 2)
+    with pytest.raises(AssertionError, match="report"):
+        assert_same({"a": [x]}, {"a": [y]})
+    with pytest.raises(AssertionError):
+        assert_same((1.0,), (1.0 + 1e-16 * 2,))
+
+
+@pytest.fixture(scope="module")
+def pool_report():
+    return _small_report(workers=2)
+
+
+@pytest.mark.slow
+def test_a_small_report_on_two_workers_equals_the_serial_one(pool_report):
+    serial = _small_report(workers=1)
+    assert [c.error for c in serial.controllers] == [None, None]
+    for c in serial.controllers:        # the graph had every kind of job in it
+        assert c.verification.runs and c.envelope.points and c.performance.samples == 2
+        assert c.output_feedback is not None and c.kalman is not None
+        assert {r.fidelity for r in c.output_feedback.runs} == {"linear", "averaged"}
+    assert serial.sensors is not None and serial.sensors == pool_report.sensors
+    assert_same(serial, pool_report)
+
+
+@pytest.mark.slow
+def test_the_same_report_on_a_local_dask_cluster_equals_the_pool_one(pool_report):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        on_cluster = _small_report(scheduler=cluster.scheduler_address)
+    assert_same(on_cluster, pool_report)
+
+
+def test_verify_on_two_workers_equals_verify_serial_run_by_run():
+    from mavctl.controllers import design_for
+    from mavctl.verify import verify
+
+    c = design_for("fruit_fly", "lqr")
+    scenarios = [s for s in _scenarios() if s.name in ("mode2_pitch_oscillation", "gust_side")]
+    fids = ("linear", "averaged", "resolved")
+    serial = verify(c, scenarios, fids, margins=False, workers=1)
+    pool = verify(c, scenarios, fids, margins=False, workers=2)
+    assert [(r.scenario, r.fidelity) for r in serial.runs] == [(r.scenario, r.fidelity) for r in pool.runs]
+    for a, b in zip(serial.runs, pool.runs):
+        for name in ("t", "x", "x_mean", "u", "u_command", "wind", "reference", "saturated"):
+            assert np.array_equal(getattr(a.run, name), getattr(b.run, name), equal_nan=True), (a.scenario, name)
+        assert_same(a.metrics, b.metrics) and (a.passed, a.failures) == (b.passed, b.failures)
+    assert len(serial.fidelity_comparison) == 2          # the resolved hover baseline ran as a job too
+    assert_same(serial.fidelity_comparison, pool.fidelity_comparison)
+
+
+def test_a_law_behind_actuators_on_the_estimate_is_rebuilt_from_a_picklable_source():
+    from mavctl.actuators import WithActuators, parse_actuators
+    from mavctl.controllers import design_for
+    from mavctl.output_feedback import output_feedback
+    from mavctl.sensors import load_sensors
+    from mavctl.sources import LawSource, LoopSource
+
+    c = design_for("fruit_fly", "lqr")
+    actuators = parse_actuators({"schema": 1, "actuators": {"stroke_offset": {"bandwidth_per_beat": 0.5}}})
+    law = output_feedback(WithActuators(c, actuators), load_sensors(None), seed=7)
+    source = LawSource.of(law)
+    assert source is not None
+    copy = pickle.loads(pickle.dumps(source))   # it travels to a worker by pickle
+    assert (copy.actuators, source.sensors, source.seed) == (actuators, load_sensors(None), 7)
+    assert LoopSource.of(law) is None           # a wrapped law is not its controller: no loop source for it
+    rebuilt, plant = copy._build()
+    from mavctl.closed_loop import simulate
+
+    gust = next(s for s in _scenarios() if s.name == "gust_side")
+    a, b = simulate(law, gust, "linear", plant=c.plant), simulate(rebuilt, gust, "linear", plant=plant)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)
+
+
+def test_a_law_without_a_spec_has_no_source_and_verify_runs_it_here():
+    from mavctl.controllers import Controller, design_for
+    from mavctl.sources import LawSource
+    from mavctl.verify import verify
+
+    lqr = design_for("fruit_fly", "lqr")
+    mine = Controller.from_gain(lqr.plant, lqr.K, dt=lqr.dt)
+    assert LawSource.of(mine) is None
+    scenario = [s for s in _scenarios() if s.name == "step_x"]
+    here = verify(mine, scenario, ("linear",), margins=False, workers=2)   # no source: in this process
+    assert np.array_equal(here.runs[0].run.x, verify(mine, scenario, ("linear",), margins=False).runs[0].run.x)
+
+
+def _pid(_x: int) -> int:
+    return os.getpid()
+
+
+def test_a_persistent_pool_serves_several_calls_and_nested_with_blocks_keep_it_open():
+    with Executor(workers=2, progress=False) as ex:
+        first = set(ex.map(_pid, range(8)))
+        with ex:                                    # e.g. verify() given this executor
+            jobs = [ex.submit(_pid, i) for i in range(8)]
+        second = {j.result() for j in jobs}         # still open after the inner block
+        assert os.getpid() not in first | second
+        assert len(first | second) <= 2             # the same two worker processes
+    assert ex._open == []                           # closed by the outer block
+
+
+def test_a_graph_counts_its_jobs_and_a_serial_job_runs_when_collected():
+    ran = []
+    graph = JobGraph(Executor(workers=1), progress=False)
+    job = graph.here(lambda: ran.append(1) or 5)
+    other = graph.submit(_pid, 0)
+    assert (graph.total, graph.finished, ran) == (2, 0, [])
+    assert job.result() == 5 and other.result() == os.getpid() and job.result() == 5
+    assert (graph.finished, ran) == (2, [1])
+
+
+def test_envelope_on_two_workers_equals_serial():
+    from mavctl.controllers import design_for
+    from mavctl.envelope import envelope
+
+    c = design_for("fruit_fly", "lqr")
+    kw = dict(families=("gust",), directions=("+x", "-z"), tolerance=0.1)
+    assert envelope(c, workers=1, **kw) == envelope(c, workers=2, **kw)
+
+
+# -- bad input: one error each, before any compute ---------------------------------------------
+
+@pytest.mark.parametrize("kw, match", [
+    ({"sensors": "/no/such/sensors.toml"}, "no such file"),
+    ({"actuators": "/no/such/actuators.toml"}, "no such file"),
+    ({"fidelities": ("linear", "exact")}, "fidelity 'exact' is not known"),
+    ({"fidelities": ()}, r"fidelity '\(none\)' is not known"),
+])
+def test_bad_report_inputs_are_refused_before_any_compute(kw, match, monkeypatch):
+    import mavctl.evidence as evidence
+
+    monkeypatch.setattr(evidence, "build_plant", lambda *a, **k: pytest.fail("computed before the check"))
+    with pytest.raises(MavctlError, match=match):
+        evidence.gather("fruit_fly", specs=["lqr"], **kw)
+
+
+def test_a_bad_sensor_table_is_one_error_naming_the_key(tmp_path):
+    from mavctl.evidence import gather
+
+    bad = tmp_path / "sensors.toml"
+    bad.write_text("schema = 1\n[sensors]\nname = 3\n")
+    with pytest.raises(MavctlError, match="sensors") as info:
+        gather("fruit_fly", specs=["lqr"], sensors=bad)
+    assert "\n" not in str(info.value)
+
+
+def test_the_cli_refuses_a_bad_sensor_file_with_exit_2(capsys):
+    from mavctl.cli import main
+
+    assert main(["report", "fruit_fly", "--sensors", "/no/such.toml", "-o", "/tmp/never.pdf"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no such file" in err and "\n" not in err
+
+
+def test_bad_worker_counts_are_refused_by_the_report():
+    from mavctl.evidence import gather
+
+    with pytest.raises(ArgumentError, match="workers must be a whole number"):
+        gather("fruit_fly", specs=["lqr"], workers=0)
