@@ -5,17 +5,21 @@ For each tree (this one, "after", and ``--baseline``, "before": default /work/ma
 code before the speed work), in the same run and in child processes with ``PYTHONPATH``
 set to the tree:
 
-1. ``mavctl report fruit_fly`` and ``mavctl report --all`` (``mavctl.cli.main`` in the
+1. ``mavctl report fruit_fly`` with ``--workers 1`` (serial) and ``--workers 2`` (the job graph on a
+   pool of 2) on this tree, the speed-up ratio, and per phase of the graph (designs and submission;
+   this process's own work and the collection; rendering) the wall, the CPU of the whole process
+   tree (this process and its live pool workers) and their ratio, the busy cores;
+2. ``mavctl report fruit_fly`` and ``mavctl report --all`` (``mavctl.cli.main`` in the
    child, output to a temporary directory), with wall and CPU time per phase — the
    functions of the pipeline wrapped wherever they are referenced: closed-loop simulation
    (``simulate``), controller design (``design_for``), loop margins, frequency evidence, the
    Monte Carlo, PDF pages (``Figure.savefig``), the imports, and the rest — and the mean
    number of busy cores: the CPU time of the child and everything it waited for (pool
    workers), over the wall time;
-2. the startup: median wall time of 5 runs each of ``mavctl --help`` and of a bad-input
+3. the startup: median wall time of 5 runs each of ``mavctl --help`` and of a bad-input
    error (``mavctl verify /no/such/file lqr``, exit 2), through the console entry
    (``python -m mavctl``: the supervised child process included);
-3. the averaged against the resolved model per beat (:mod:`benchmarks.averaged`, fruit fly).
+4. the averaged against the resolved model per beat (:mod:`benchmarks.averaged`, fruit fly).
 
 The machine is shared: its load average is printed with the tables.  Run
 ``python benchmarks/report.py`` (``--help``; ``--skip-all`` leaves out ``report --all``,
@@ -88,8 +92,44 @@ for name, (mod, attr) in PHASES.items():
                 setattr(m, key, w)
 from matplotlib.figure import Figure
 Figure.savefig = wrap("pdf_pages", Figure.savefig)
+# the job graph's phases (this tree only): wall and CPU of the whole process tree (this process
+# and its live pool workers, read from /proc by psutil) from the first to the last call
+def tree_cpu():
+    try:
+        import psutil
+    except ImportError:
+        return time.process_time()
+    me = psutil.Process()
+    total = sum(me.cpu_times()[:2])
+    for child in me.children(recursive=True):
+        try:
+            total += sum(child.cpu_times()[:2])
+        except psutil.Error:
+            pass
+    return total
+windows = {}
+def window(name, f):
+    def timed(*a, **k):
+        w, c = time.perf_counter(), tree_cpu()
+        try:
+            return f(*a, **k)
+        finally:
+            t = windows.setdefault(name, [0.0, 0.0, 0])
+            t[0] += time.perf_counter() - w; t[1] += tree_cpu() - c; t[2] += 1
+    return timed
+try:
+    import mavctl.evidence as ev, mavctl.report as rp
+    if hasattr(ev, "gather_all"):
+        ev._submit = window("graph: designs + submit", ev._submit)
+        ev._finish = window("graph: main work + collect", ev._finish)
+        ev.gather_all = window("graph (simulation phase)", ev.gather_all)
+        rp.gather_all = ev.gather_all
+        rp.render = window("render", rp.render)
+except ImportError:
+    pass
 def dump():
     totals["total"] = [time.perf_counter() - t0, time.process_time() - c0, 1]
+    totals["windows"] = windows
     with open(os.environ["MAVCTL_BENCH_OUT"], "w") as fh:
         json.dump(totals, fh)
 atexit.register(dump)
@@ -134,7 +174,8 @@ def startup(tree: Path, argv: list[str], runs: int = 5) -> tuple[float, float, i
 def print_report(label: str, tree_label: str, r: dict) -> None:
     wall, cpu = r["wall"], r["cpu"]
     print(f"\n{label} [{tree_label}]: {wall:.1f} s wall, {cpu:.1f} CPU-s, mean busy cores {cpu / wall:.2f}")
-    phases = r["phases"]
+    phases = dict(r["phases"])
+    windows = phases.pop("windows", {})
     timed = sum(v[0] for k, v in phases.items() if k not in ("total", "imports"))
     rows = [(k, v) for k, v in phases.items() if k != "total"]
     rest = phases["total"][0] - phases["imports"][0] - timed
@@ -142,6 +183,11 @@ def print_report(label: str, tree_label: str, r: dict) -> None:
     for k, (w, c, n) in sorted(rows, key=lambda kv: -kv[1][0]):
         print(f"  {k:12s} {w:8.1f} {c:8.1f} {n:6d}")
     print(f"  {'rest':12s} {rest:8.1f}")
+    if windows:
+        print("  per phase, whole process tree (this process + pool workers):")
+        print(f"  {'phase':30s} {'wall s':>8s} {'CPU s':>8s} {'busy cores':>10s}")
+        for k, (w, c, _n) in windows.items():
+            print(f"  {k:30s} {w:8.1f} {c:8.1f} {c / w if w else 0:10.2f}")
 
 
 def main(argv=None) -> int:
@@ -168,6 +214,15 @@ def main(argv=None) -> int:
         m = averaged.run_tree(tree, ["fruit_fly"], 5, 100)
         a, r = m["fruit_fly/averaged"]["cpu"], m["fruit_fly/resolved"]["cpu"]
         print(f"  {label:7s} averaged {a * 1e6:.0f} µs, resolved {r * 1e6:.0f} µs, ratio {a / r:.2f}")
+
+    print("\njob graph against a serial run of the same report (this tree):")
+    graph = {}
+    for w in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            graph[w] = run_report(HERE, ["report", "fruit_fly", "-o", "fruit_fly.pdf", "--quiet", "--workers", str(w)],
+                                  Path(tmp))
+        print_report(f"mavctl report fruit_fly --workers {w}", "after", graph[w])
+    print(f"\n  speed-up, job graph (2 workers) over serial (1): {graph[1]['wall'] / graph[2]['wall']:.2f}x wall")
 
     jobs = [("mavctl report fruit_fly", ["report", "fruit_fly", "-o", "fruit_fly.pdf", "--quiet"], list(trees))]
     if not args.skip_all:

@@ -28,12 +28,15 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
+import numpy as np
+
 from . import __version__
 from .closed_loop import simulate
 from .controllers import Controller
 from .errors import ArgumentError
 from .jobs import MAX_WORKERS, Executor, Job, JobGraph
-from .metrics import compute_metrics, verdict
+from .metrics import _ATTITUDE, compute_metrics, verdict
+from .metrics import _above
 from .plant import Plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
 from .scenarios import load_scenarios
@@ -135,6 +138,7 @@ class _Search:
     min_speed_U: float
     max_speed_U: float
     templates: dict[str, Scenario]
+    early_exit: bool = False
 
 
 def _templates(scenarios: Sequence[Scenario] | None, families: Sequence[str]) -> dict[str, Scenario]:
@@ -175,9 +179,61 @@ def _criterion(failure: Any) -> str:
     return str(getattr(failure, "criterion", failure))
 
 
-def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant) -> tuple[bool, str | None]:
-    """Whether the run of ``scenario`` passes its verdict, and the first failure if not."""
-    run = simulate(controller, scenario, fidelity, plant)
+def exceeds(value: float, limit: float) -> bool:
+    """``value`` fails the verdict's limit ``limit`` (beyond its round-off allowance)."""
+    return bool(_above("", value, limit, "", ""))
+
+
+class _Failed(Exception):
+    """A run stopped early: a criterion that can only get worse has already failed."""
+
+
+class _Watched:
+    """``law`` stopping its run (raising :class:`_Failed`) as soon as one of the verdict's criteria that
+    can only get worse has failed: the attitude of a sampled state past ``attitude_limit`` (the peak
+    attitude is at least that), or a command past ``1 + input_excess`` of its limit (the peak command is
+    at least that) — with the verdict's own round-off allowance.  A diverging run already stops in
+    :func:`mavctl.closed_loop.simulate`."""
+
+    def __init__(self, law: Any, scenario: Scenario, plant: Plant):
+        self._law = law
+        c = scenario.criteria
+        self._attitude = c.attitude_limit
+        self._command = None if c.input_excess is None else 1.0 + c.input_excess
+        self._limit = np.maximum(np.abs(plant.limits.lower), np.abs(plant.limits.upper))
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._law, name)
+
+    def reset(self) -> None:
+        self._law.reset()
+
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        if self._attitude is not None and exceeds(float(np.max(np.abs(x[_ATTITUDE]))), self._attitude):
+            raise _Failed
+        u = self._law.step(x, reference)
+        if self._command is not None and exceeds(float(np.max(np.abs(np.asarray(u, dtype=float)) / self._limit)),
+                                                 self._command):
+            raise _Failed
+        return u
+
+
+def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant,
+             early_exit: bool = False) -> tuple[bool, str | None]:
+    """Whether the run of ``scenario`` passes its verdict, and the first failure if not.
+
+    ``early_exit``: stop the run as soon as a criterion that can only get worse has failed
+    (:class:`_Watched`); the verdict is then exactly the full run's, but the first failure is not
+    known (None) — the full run names it."""
+    if early_exit:
+        try:
+            run = simulate(_Watched(controller, scenario, plant), scenario, fidelity, plant)
+        except _Failed:
+            return False, None
+    else:
+        run = simulate(controller, scenario, fidelity, plant)
     v = verdict(compute_metrics(run, plant), run)
     return v.passed, (None if v.passed else _criterion(v.failures[0]))
 
@@ -214,9 +270,12 @@ def _bracket_and_bisect(passes: Callable[[float], tuple[bool, str | None]], star
 def _search_point(controller: Any, plant: Plant, point: _Point, search: _Search) -> EnvelopePoint:
     template = search.templates[point.family]
     speed, failing, crit, runs = _bracket_and_bisect(
-        lambda s: survives(controller, scenario_of(template, point, s), point.fidelity, plant),
+        lambda s: survives(controller, scenario_of(template, point, s), point.fidelity, plant,
+                           early_exit=search.early_exit),
         min(max(template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.min_speed_U),
             search.max_speed_U), search)
+    if failing is not None and crit is None:   # stopped early: the full run names its first failure
+        crit = survives(controller, scenario_of(template, point, failing), point.fidelity, plant)[1]
     return EnvelopePoint(family=point.family, direction=point.direction, fidelity=point.fidelity,
                          duration_beats=point.duration_beats, speed_U=speed,
                          speed_m_per_s=speed * plant.vehicle.mean_flapping_speed, failing_speed_U=failing,
@@ -271,7 +330,7 @@ def submit_envelope(controller: Any, graph: JobGraph, families: Sequence[str] | 
                     fidelities: Sequence[str] = ("linear",), *, tolerance: float = 0.02, plant: Plant | None = None,
                     duration_beats: float = 20.0, durations: Sequence[float] = DURATIONS,
                     directions: Sequence[str] | None = None, scenarios: Sequence[Scenario] | None = None,
-                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0) -> PendingEnvelope:
+                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0, early_exit: bool = False) -> PendingEnvelope:
     """Submit one job per envelope point (its whole bracket-and-bisect search) to ``graph``; the
     arguments are :func:`envelope`'s.  On a pool or a cluster the workers rebuild the loop from its
     :class:`~mavctl.sources.LoopSource` (a controller without one is refused); in this process the
@@ -280,7 +339,7 @@ def submit_envelope(controller: Any, graph: JobGraph, families: Sequence[str] | 
     _check(families, tuple(fidelities), tolerance, directions, 1, min_speed_U, max_speed_U)
     plant = controller.plant if plant is None else plant
     search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                     templates=_templates(scenarios, families))
+                     templates=_templates(scenarios, families), early_exit=bool(early_exit))
     points = _points(families, tuple(fidelities), duration_beats, durations, directions)
     if graph.executor.serial:
         jobs = [graph.here(lambda p=p: _search_point(controller, plant, p, search)) for p in points]
@@ -305,7 +364,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
              durations: Sequence[float] = DURATIONS, directions: Sequence[str] | None = None,
              scenarios: Sequence[Scenario] | None = None, min_speed_U: float = 1e-4,
              max_speed_U: float = 10.0, scheduler: str | None = None,
-             executor: Executor | None = None) -> Envelope:
+             executor: Executor | None = None, early_exit: bool = False) -> Envelope:
     """The largest disturbance of each family that ``controller`` survives.
 
     Parameters
@@ -323,6 +382,10 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
         ±z for gusts, +x, +y, +z for wind steps)
     scenarios : the templates (default: the shipped scenario file)
     min_speed_U, max_speed_U : the search's smallest and largest size [U]
+    early_exit : stop each run as soon as a criterion that can only get worse has failed (see
+        :func:`survives`; the envelope is exactly the full runs' — the final failing size is re-run in
+        full to name its first failure).  Off by default: on the fruit fly's LQR and MPC the gusts fail
+        by settling and saturation, which it does not catch, so it saved nothing there.
     """
     families = tuple(FAMILIES if families is None else families)
     _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U)
@@ -332,7 +395,8 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     with ex, JobGraph(ex, "envelope", progress=False) as graph:
         pending = submit_envelope(controller, graph, families, fidelities, tolerance=tolerance, plant=plant,
                                   duration_beats=duration_beats, durations=durations, directions=directions,
-                                  scenarios=scenarios, min_speed_U=min_speed_U, max_speed_U=max_speed_U)
+                                  scenarios=scenarios, min_speed_U=min_speed_U, max_speed_U=max_speed_U,
+                                  early_exit=early_exit)
         return finish_envelope(pending)
 
 

@@ -94,8 +94,18 @@ def test_a_small_report_on_two_workers_equals_the_serial_one(pool_report):
 @pytest.mark.slow
 def test_the_same_report_on_a_local_dask_cluster_equals_the_pool_one(pool_report):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    import dask
+
+    # Dask's nanny pins OpenBLAS/MKL/OMP to one thread in its workers by default; a BLAS product on
+    # another thread count rounds differently in the last bit (the MPC's condensed matrices), so the
+    # workers get this process's BLAS settings: same machine, same library, same threads, same bits
+    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
+               if not k.endswith("_NUM_THREADS")}
+    environ.update({k: os.environ[k] for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+                    if k in os.environ})
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=None) as cluster:
         on_cluster = _small_report(scheduler=cluster.scheduler_address)
     assert_same(on_cluster, pool_report)
 
@@ -227,3 +237,50 @@ def test_bad_worker_counts_are_refused_by_the_report():
 
     with pytest.raises(ArgumentError, match="workers must be a whole number"):
         gather("fruit_fly", specs=["lqr"], workers=0)
+
+
+# -- early exit in the envelope's survival runs ----------------------------------------------
+
+def _gust_with(**criteria):
+    from mavctl.scenario_kinds import Scaled
+
+    gust = next(s for s in _scenarios() if s.name == "gust_side")
+    return dataclasses.replace(gust, criteria=dataclasses.replace(gust.criteria, **criteria)), Scaled
+
+
+@pytest.mark.parametrize("size_U, criteria, failing", [
+    (0.1, {}, None),                                             # passes: the whole run, the same verdict
+    (0.1, {"attitude_limit": math.radians(0.2)}, "attitude_limit"),
+    (0.45, {"input_excess": 0.0, "attitude_limit": math.radians(89)}, "input_excess"),
+    (8.0, {}, "diverged"),
+])
+def test_an_early_exit_run_has_the_full_runs_verdict(size_U, criteria, failing):
+    from mavctl.closed_loop import simulate
+    from mavctl.controllers import design_for
+    from mavctl.envelope import survives
+    from mavctl.metrics import compute_metrics, verdict
+
+    c = design_for("fruit_fly", "lqr")
+    template, Scaled = _gust_with(**criteria)
+    scenario = dataclasses.replace(template, speed=Scaled(size_U, "U"))
+    run = simulate(c, scenario, "linear", c.plant)
+    failures = [f.criterion for f in verdict(compute_metrics(run, c.plant), run).failures]
+    assert (failing is None and not failures) or failing in failures     # the point fails the criterion named
+    full = survives(c, scenario, "linear", c.plant)
+    early = survives(c, scenario, "linear", c.plant, early_exit=True)
+    assert full == (not failures, failures[0] if failures else None)
+    assert early[0] == full[0]
+    if failing in ("attitude_limit", "input_excess"):
+        assert early[1] is None                                   # it did stop early (named by the full run)
+
+
+def test_an_envelope_searched_with_early_exit_equals_the_full_search():
+    from mavctl.controllers import design_for
+    from mavctl.envelope import envelope
+
+    c = design_for("fruit_fly", "lqr")
+    template, _ = _gust_with(attitude_limit=math.radians(2.0))   # failures by attitude: early exits happen
+    kw = dict(families=("gust",), directions=("+x", "+y"), scenarios=[template], tolerance=0.05)
+    full, early = envelope(c, **kw), envelope(c, early_exit=True, **kw)
+    assert {p.criterion for p in full.points} == {"attitude_limit"}
+    assert early == full
