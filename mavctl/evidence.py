@@ -5,8 +5,12 @@ each controller its design, its verification at the requested fidelities (margin
 Monte Carlo), the time its ``step`` takes, its frequency-domain evidence
 (:func:`mavctl.frequency.frequency_evidence`), its gust-tolerance envelope at the linear fidelity
 (:func:`mavctl.envelope.envelope`, families ``gust_curve`` — whose 20-beat points are the
-``gust`` family) and the Monte Carlo on performance; plus the provenance of it all
-(:mod:`mavctl.provenance`).  :mod:`mavctl.report` lays the result out on pages.
+``gust`` family), its runs on the Kalman estimate of the report's sensors (output feedback) and
+the Monte Carlo on performance; plus the provenance of it all (:mod:`mavctl.provenance`).
+It is one job graph (:mod:`mavctl.report_graph`): every run, envelope point and performance
+sample is submitted to one executor first, this process does its own work meanwhile, then the
+results are collected; :func:`gather_all` puts several vehicles in one graph.
+:mod:`mavctl.report` lays the result out on pages.
 """
 
 from __future__ import annotations
