@@ -24,7 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .actuators import ActuatorSet, load_actuators
+from .actuators import ActuatorSet
 from .analysis import Analysis, analyze
 from .closed_loop import SimulationOptions, simulate
 from .controllers import Controller, bundled_specs, load_spec
@@ -39,11 +39,11 @@ from .performance import finish_performance
 from .plant import Plant, build_plant
 from .provenance import Provenance, provenance
 from .report_graph import (ControllerJobs, EnvelopeRequest, OutputFeedbackRequest, PerformanceRequest, VehicleJobs,
-                           submit_vehicle)
+                           hardware, submit_vehicle)
 from .robustness import monte_carlo
 from .scenarios import (DEFAULT_SCENARIOS, GustScenario, PositionStepScenario, Scenario, TurbulenceScenario,
                         load_scenarios)
-from .sensors import SensorSet, load_sensors
+from .sensors import SensorSet
 from .signals import FIDELITIES
 from .verify import Verification, check_fidelities, finish_verification
 from .vehicle import Vehicle, load_vehicle
@@ -230,24 +230,24 @@ def _main_work(j: ControllerJobs, scenarios: Sequence[Scenario], o: _Options) ->
             "step": step_time(c, timing) if o.time_steps else None}
 
 
+def _attempt(finish: Any, pending: Any, note: str, what: str) -> tuple[Any, str]:
+    """``finish(pending)`` and ``note`` (None and the note when nothing is pending); a failure is a note."""
+    if pending is None:
+        return None, note
+    try:
+        return finish(pending), note
+    except MavctlError as exc:
+        return None, f"{what} failed: {exc}"
+
+
 def _collect(j: ControllerJobs, main: dict[str, Any]) -> ControllerEvidence:
     """The evidence of one controller: its jobs' results (waiting for them) and the main process's."""
     try:
         ver = finish_verification(j.verification, main["margins"], main["mc"])
     except MavctlError as exc:  # a verification that fails to run is reported, not fatal
         return ControllerEvidence(j.spec, None, None, error=str(exc))
-    env, env_note = None, j.envelope_note
-    if j.envelope is not None:
-        try:
-            env = finish_envelope(j.envelope)
-        except MavctlError as exc:
-            env_note = f"envelope failed: {exc}"
-    of, of_note = None, j.output_feedback_note
-    if j.output_feedback is not None:
-        try:
-            of = finish_verification(j.output_feedback)
-        except MavctlError as exc:
-            of_note = f"output feedback failed: {exc}"
+    env, env_note = _attempt(finish_envelope, j.envelope, j.envelope_note, "envelope")
+    of, of_note = _attempt(finish_verification, j.output_feedback, j.output_feedback_note, "output feedback")
     return ControllerEvidence(j.spec, j.controller, ver, step_time_us=main["step"], step_time_scenario=main["timing"],
                               frequency=main["frequency"], envelope=env, envelope_note=env_note,
                               output_feedback=of, output_feedback_note=of_note, kalman=j.kalman)
@@ -290,21 +290,6 @@ def _seeds(scenarios: Sequence[Scenario], o: _Options) -> dict[str, int]:
     return seeds
 
 
-def _hardware(sensors: Any, actuators: Any) -> tuple[SensorSet | None, ActuatorSet | None, list]:
-    """The sensor set ("default": the shipped one; "none" or None: off; a path; a SensorSet), the
-    actuator set (None, a path or an ActuatorSet), and the provenance entries of the files given."""
-    inputs = []
-    if isinstance(sensors, (str, Path)) and str(sensors) in ("default", "none"):
-        sensors = load_sensors(None) if str(sensors) == "default" else None
-    elif isinstance(sensors, (str, Path)):
-        inputs.append(("sensors", str(sensors), Path(sensors)))
-        sensors = load_sensors(sensors)
-    if isinstance(actuators, (str, Path)):
-        inputs.append(("actuators", str(actuators), Path(actuators)))
-        actuators = load_actuators(actuators)
-    return sensors, actuators, inputs
-
-
 @dataclass(frozen=True)
 class _Prepared:
     """One report checked before any compute: the vehicle, specs, scenarios, options, provenance."""
@@ -328,7 +313,7 @@ def _prepare(vehicle, specs, fidelities, scenarios, monte_carlo_samples, envelop
     scenarios, source, scenario_file = _scenario_input(scenarios)
     if not scenarios:
         raise ArgumentError("no scenarios to report on")
-    sensor_set, actuator_set, hardware_files = _hardware(sensors, actuators)
+    sensor_set, actuator_set, hardware_files = hardware(sensors, actuators)
     o = _Options(fidelities, monte_carlo_samples, performance_samples, envelope, perturbation, seed, time_steps,
                  sensor_set, actuator_set, None if envelope_directions is None else tuple(envelope_directions))
     inputs = [("vehicle", v.path or v.name, Path(v.path) if v.path and Path(v.path).is_file() else None)]

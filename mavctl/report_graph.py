@@ -19,9 +19,10 @@ serial run bit for bit.  ``report --all`` submits every vehicle to the same grap
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Sequence
 
-from .actuators import ActuatorSet, WithActuators
+from .actuators import ActuatorSet, WithActuators, load_actuators
 from .closed_loop import SimulationOptions
 from .controllers import design_for
 from .envelope import PendingEnvelope, submit_envelope
@@ -32,12 +33,12 @@ from .output_feedback import OutputFeedback, output_feedback
 from .performance import PendingPerformance, submit_performance
 from .plant import Plant
 from .scenarios import Scenario
-from .sensors import SensorSet
+from .sensors import SensorSet, load_sensors
 from .verify import PendingVerification, submit_verification
 from .vehicle import Vehicle
 
 __all__ = ["ControllerJobs", "EnvelopeRequest", "OutputFeedbackRequest", "PerformanceRequest", "VehicleJobs",
-           "on_estimate", "submit_controller", "submit_vehicle"]
+           "hardware", "on_estimate", "submit_controller", "submit_vehicle"]
 
 
 @dataclass(frozen=True)
@@ -173,3 +174,18 @@ def submit_vehicle(graph: JobGraph, v: Vehicle, specs: Sequence[str], plant: Pla
     except MavctlError as exc:
         return VehicleJobs(controllers, None, f"Monte Carlo on performance failed: {exc}")
     return VehicleJobs(controllers, pending, "")
+
+
+def hardware(sensors: Any, actuators: Any) -> tuple[SensorSet | None, ActuatorSet | None, list]:
+    """The sensor set ("default": the shipped one; "none" or None: off; a path; a SensorSet), the
+    actuator set (None, a path or an ActuatorSet), and the provenance entries of the files given."""
+    inputs = []
+    if isinstance(sensors, (str, Path)) and str(sensors) in ("default", "none"):
+        sensors = load_sensors(None) if str(sensors) == "default" else None
+    elif isinstance(sensors, (str, Path)):
+        inputs.append(("sensors", str(sensors), Path(sensors)))
+        sensors = load_sensors(sensors)
+    if isinstance(actuators, (str, Path)):
+        inputs.append(("actuators", str(actuators), Path(actuators)))
+        actuators = load_actuators(actuators)
+    return sensors, actuators, inputs
