@@ -179,17 +179,17 @@ def cmd_verify(args: argparse.Namespace) -> int:
     law = hardware(law)
     from .jobs import Executor
 
-    with Executor(workers=args.workers, scheduler=args.scheduler, progress=False) as executor:
+    with Executor(workers=args.workers, scheduler=args.scheduler, progress=False) as executor:  # one pool
         result = verify(law, scenarios, fidelities, options, margins=not args.no_margins,
                         monte_carlo_samples=args.monte_carlo, spread=args.spread, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty(), executor=executor)
-    differences = None
-    if args.compare_impl:
-        from .sil import compare
+        differences = None
+        if args.compare_impl:
+            from .sil import compare
 
-        differences = compare(controller, law, scenarios, fidelities, options)
-    agree = differences is None or all(d.agrees for d in differences)
-    campaign = performance() if performance else None
+            differences = compare(controller, law, scenarios, fidelities, options)
+        agree = differences is None or all(d.agrees for d in differences)
+        campaign = performance(executor) if performance else None
     if args.timeseries is not None:
         write_timeseries(result, args.timeseries)
     if args.json:
@@ -250,10 +250,10 @@ def _performance_campaign(args: argparse.Namespace, scenarios, options):
         raise ArgumentError(f"--performance-samples: the scenario file has none of {', '.join(DEFAULT_SCENARIOS)}; "
                             "choose its scenarios with --scenario NAME")
     fidelities = DEFAULT_FIDELITIES if args.fidelity == "all" else parse_fidelities(args.fidelity)
-    return lambda: performance_monte_carlo(args.plant, args.spec, args.performance_samples, chosen, fidelities, table,
-                                           seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                                           progress=not args.json and sys.stderr.isatty(),
-                                           redesign=args.redesign, options=options)
+    return lambda executor=None: performance_monte_carlo(
+        args.plant, args.spec, args.performance_samples, chosen, fidelities, table, seed=args.seed,
+        workers=args.workers, scheduler=args.scheduler, progress=not args.json and sys.stderr.isatty(),
+        redesign=args.redesign, options=options, executor=executor)
 
 
 # -- report ---------------------------------------------------------------------------

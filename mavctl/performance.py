@@ -52,7 +52,7 @@ from .closed_loop import SimulationOptions
 from .controllers import ControllerSpec, load_spec
 from .errors import ArgumentError
 from .metrics import METRIC_UNITS, Metrics
-from .jobs import Job, JobGraph
+from .jobs import Executor, Job, JobGraph
 from .performance_sample import (Campaign, PerformanceSample, SampleRun, map_samples, metric_fields,
                                  nominal_controller, sample_job, sample_performance)
 from .perturbation import QUANTITIES, Perturbation, draw, load_perturbation
@@ -214,8 +214,8 @@ def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, 
                             fidelities: Sequence[str] = DEFAULT_FIDELITIES,
                             perturbation: Perturbation | str | None = None, seed: int = 0, workers: int | None = None,
                             scheduler: str | None = None, progress: bool | Callable[[int, int], None] | None = None,
-                            *, redesign: bool = False,
-                            options: SimulationOptions = SimulationOptions()) -> PerformanceMonteCarlo:
+                            *, redesign: bool = False, options: SimulationOptions = SimulationOptions(),
+                            executor: Executor | None = None) -> PerformanceMonteCarlo:
     """Closed-loop metrics of a controller over vehicles drawn from a perturbation table.
 
     Parameters
@@ -233,9 +233,10 @@ def performance_monte_carlo(vehicle: Vehicle | str, spec: ControllerSpec | str, 
     redesign : False (default) — the controller designed on the nominal vehicle flies every
         sample (robustness); True — the spec is designed anew on each sample
     options : the runs' :class:`~mavctl.closed_loop.SimulationOptions` (input delay, sensor noise)
+    executor : an open :class:`~mavctl.jobs.Executor` to run the samples on instead of ``workers``/``scheduler``
     """
     (result,) = performance_campaigns(vehicle, [spec], samples, scenarios, fidelities, perturbation, seed, workers,
-                                      scheduler, progress, redesign=redesign, options=options)
+                                      scheduler, progress, redesign=redesign, options=options, executor=executor)
     return result
 
 
@@ -244,8 +245,8 @@ def performance_campaigns(vehicle: Vehicle | str, specs: Sequence[ControllerSpec
                           fidelities: Sequence[str] = DEFAULT_FIDELITIES,
                           perturbation: Perturbation | str | None = None, seed: int = 0, workers: int | None = None,
                           scheduler: str | None = None, progress: bool | Callable[[int, int], None] | None = None,
-                          *, redesign: bool = False,
-                          options: SimulationOptions = SimulationOptions()) -> tuple[PerformanceMonteCarlo, ...]:
+                          *, redesign: bool = False, options: SimulationOptions = SimulationOptions(),
+                          executor: Executor | None = None) -> tuple[PerformanceMonteCarlo, ...]:
     """:func:`performance_monte_carlo` of several controllers over the same perturbed vehicles (the
     same seed draws the same vehicles for each), one job per vehicle: its trim and plant are built
     once and flown by every controller.  Each result equals that controller's own campaign."""
@@ -266,7 +267,7 @@ def performance_campaigns(vehicle: Vehicle | str, specs: Sequence[ControllerSpec
             progress(done[0], plan.samples)
 
     try:
-        per_vehicle = map_samples(plan.jobs, workers, scheduler, advance)
+        per_vehicle = map_samples(plan.jobs, workers, scheduler, advance, executor)
     finally:
         if bar is not None:
             bar.close()

@@ -184,8 +184,10 @@ def sample_job(args: tuple[tuple[Campaign, ...], int, tuple[tuple[str, float], .
     return tuple(sample_performance(c, index, parameters, plants) for c in campaigns)
 
 
-def map_samples(jobs: list, workers: int, scheduler: str | None, advance: Callable[[], None]) -> list:
+def map_samples(jobs: list, workers: int, scheduler: str | None, advance: Callable[[], None],
+                executor: Executor | None = None) -> list:
     """The samples of ``jobs``, in order: here, in a local pool of ``workers``, or on a Dask cluster
-    (the job graph's executor, :class:`mavctl.jobs.Executor`)."""
-    executor = Executor(workers=max(1, min(workers, MAX_WORKERS)), scheduler=scheduler, progress=False)
+    (the job graph's executor, :class:`mavctl.jobs.Executor`; ``executor``: an open one instead)."""
+    if executor is None:
+        executor = Executor(workers=max(1, min(workers, MAX_WORKERS)), scheduler=scheduler, progress=False)
     return executor.map(sample_job, jobs, desc="performance Monte Carlo", on_done=advance)
