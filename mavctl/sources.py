@@ -103,25 +103,29 @@ class LawSource:
     """A control law as its ingredients: the loop (:class:`LoopSource`) and the hardware in the loop
     around its controller — the actuators (:class:`~mavctl.actuators.WithActuators`), then the
     sensors and the Kalman estimate (:func:`~mavctl.output_feedback.output_feedback`, seeded), as
-    ``mavctl verify --actuators FILE --sensors FILE`` stacks them.  Small and picklable."""
+    ``mavctl verify --actuators FILE --sensors FILE`` stacks them (the estimator kind and the law's
+    name kept).  Small and picklable."""
 
     loop: LoopSource
     actuators: ActuatorSet | None = None
     sensors: SensorSet | None = None
     seed: int = 0
+    estimator: str = "kalman"
+    name: str | None = None
 
     @classmethod
     def of(cls, law: Any, plant: Plant | None = None) -> "LawSource | None":
         """The source of ``law`` on ``plant``: a controller from its spec, optionally behind
         WithActuators and/or on an OutputFeedback estimate (with its default Kalman design);
         None when the innermost controller has no spec."""
-        sensors, seed, actuators = None, 0, None
+        sensors, seed, actuators, estimator, name = None, 0, None, "kalman", None
         if not _designed_from_spec(law) and isinstance(law, OutputFeedback):
-            sensors, seed, law = law.sensors, int(law._sampler.seed), law.law
+            estimator = law.__dict__.get("estimator", "kalman")     # "ekf" where the estimator kinds exist
+            sensors, seed, name, law = law.sensors, int(law._sampler.seed), law.name, law.law
         if not _designed_from_spec(law) and isinstance(law, WithActuators):
             actuators, law = law.actuators, law.law
         loop = LoopSource.of(law, plant)
-        return None if loop is None else cls(loop, actuators, sensors, seed)
+        return None if loop is None else cls(loop, actuators, sensors, seed, estimator, name)
 
     def build(self) -> tuple[Any, Plant]:
         """The law and the simulated plant, built once per process."""
@@ -134,4 +138,10 @@ class LawSource:
     def _build(self) -> tuple[Any, Plant]:
         controller, plant = self.loop.build()
         law = controller if self.actuators is None else WithActuators(controller, self.actuators)
-        return (law if self.sensors is None else output_feedback(law, self.sensors, self.seed)), plant
+        if self.sensors is None:
+            return law, plant
+        extra = {} if self.estimator == "kalman" else {"estimator": self.estimator}
+        law = output_feedback(law, self.sensors, self.seed, **extra)
+        if self.name is not None:
+            law.name = self.name
+        return law, plant

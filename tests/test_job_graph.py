@@ -149,6 +149,7 @@ def test_a_law_behind_actuators_on_the_estimate_is_rebuilt_from_a_picklable_sour
     gust = next(s for s in _scenarios() if s.name == "gust_side")
     a, b = simulate(law, gust, "linear", plant=c.plant), simulate(rebuilt, gust, "linear", plant=plant)
     assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)
+    assert rebuilt.name == law.name
 
 
 def test_a_law_without_a_spec_has_no_source_and_verify_runs_it_here():
