@@ -92,15 +92,17 @@ for name, (mod, attr) in PHASES.items():
                 setattr(m, key, w)
 from matplotlib.figure import Figure
 Figure.savefig = wrap("pdf_pages", Figure.savefig)
-# the job graph's phases (this tree only): wall and CPU of the whole process tree (this process
-# and its live pool workers, read from /proc by psutil) from the first to the last call
+# the job graph's phases (this tree only): wall and CPU of the whole process tree (this process,
+# its live pool workers read from /proc by psutil, and the workers that have ended) over the calls
 def tree_cpu():
+    import resource
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)   # workers already ended (and waited for)
     try:
         import psutil
     except ImportError:
-        return time.process_time()
+        return time.process_time() + r.ru_utime + r.ru_stime
     me = psutil.Process()
-    total = sum(me.cpu_times()[:2])
+    total = sum(me.cpu_times()[:2]) + r.ru_utime + r.ru_stime
     for child in me.children(recursive=True):
         try:
             total += sum(child.cpu_times()[:2])
