@@ -38,6 +38,23 @@ jobs (load average 2.1–2.7 during the run), wall [s] / CPU [s]::
     report --all                      194.2 / 168.1     123.1 / 123.4  (simulate 109.4 → 84.9 CPU-s)
 
 Mean busy cores stay at ~1: the job graph (several cores) is not part of this branch.
+
+The job graph (branch ``graph``, 2026-12-15 13:21-13:47 UTC; ``--baseline`` = its base 42141d3;
+the 2-core machine shared with ~6 other helpers, load average 3.0-3.8 for most of the run, 1.5
+at the end; wall [s] / CPU [s] of the process tree).  "after" reports also run the new
+output-feedback runs (``--sensors default``: 4 controllers × 12 scenarios × 2 fidelities more)::
+
+                                          before            after
+    verify /no/such/file lqr (exit 2)     0.27 / 0.26       0.31 / 0.29
+    report fruit_fly --workers 1            -               287.2 / 241.2  (busy cores 0.84)
+    report fruit_fly --workers 2            -               247.1 / 234.1  (speed-up 1.16x; load ≈ 3.3)
+    report fruit_fly (default workers)    203.2 / 212.8     230.2 / 241.0  (busy cores 1.05, load ≈ 3.5)
+    report --all                            -               473.1 / 843.3  (busy cores 1.78; 1.90 in the graph)
+
+On a loaded machine the pool cannot get two cores (busy cores ≈ 1 in every report run above);
+``report --all`` ran when the load fell and kept 1.90 cores busy through its graph.  (The
+"graph (simulation phase)" row of that run counted only live workers; the script now adds the
+ended ones.)
 """
 
 from __future__ import annotations
