@@ -28,12 +28,15 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
+import numpy as np
+
 from . import __version__
 from .closed_loop import simulate
 from .controllers import Controller
 from .errors import ArgumentError
-from .jobs import MAX_WORKERS, Executor
-from .metrics import compute_metrics, verdict
+from .jobs import MAX_WORKERS, Executor, Job, JobGraph
+from .metrics import _ATTITUDE, compute_metrics, verdict
+from .metrics import _above
 from .plant import Plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
 from .scenarios import load_scenarios
@@ -41,7 +44,7 @@ from .signals import FIDELITIES
 from .sources import LoopSource
 
 __all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "envelope", "envelope_scenario",
-           "format_envelope", "survives"]
+           "finish_envelope", "format_envelope", "submit_envelope", "survives"]
 
 #: the disturbance families, in report order
 FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
@@ -135,6 +138,7 @@ class _Search:
     min_speed_U: float
     max_speed_U: float
     templates: dict[str, Scenario]
+    early_exit: bool = False
 
 
 def _templates(scenarios: Sequence[Scenario] | None, families: Sequence[str]) -> dict[str, Scenario]:
@@ -175,9 +179,61 @@ def _criterion(failure: Any) -> str:
     return str(getattr(failure, "criterion", failure))
 
 
-def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant) -> tuple[bool, str | None]:
-    """Whether the run of ``scenario`` passes its verdict, and the first failure if not."""
-    run = simulate(controller, scenario, fidelity, plant)
+def exceeds(value: float, limit: float) -> bool:
+    """``value`` fails the verdict's limit ``limit`` (beyond its round-off allowance)."""
+    return bool(_above("", value, limit, "", ""))
+
+
+class _Failed(Exception):
+    """A run stopped early: a criterion that can only get worse has already failed."""
+
+
+class _Watched:
+    """``law`` stopping its run (raising :class:`_Failed`) as soon as one of the verdict's criteria that
+    can only get worse has failed: the attitude of a sampled state past ``attitude_limit`` (the peak
+    attitude is at least that), or a command past ``1 + input_excess`` of its limit (the peak command is
+    at least that) — with the verdict's own round-off allowance.  A diverging run already stops in
+    :func:`mavctl.closed_loop.simulate`."""
+
+    def __init__(self, law: Any, scenario: Scenario, plant: Plant):
+        self._law = law
+        c = scenario.criteria
+        self._attitude = c.attitude_limit
+        self._command = None if c.input_excess is None else 1.0 + c.input_excess
+        self._limit = np.maximum(np.abs(plant.limits.lower), np.abs(plant.limits.upper))
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._law, name)
+
+    def reset(self) -> None:
+        self._law.reset()
+
+    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        if self._attitude is not None and exceeds(float(np.max(np.abs(x[_ATTITUDE]))), self._attitude):
+            raise _Failed
+        u = self._law.step(x, reference)
+        if self._command is not None and exceeds(float(np.max(np.abs(np.asarray(u, dtype=float)) / self._limit)),
+                                                 self._command):
+            raise _Failed
+        return u
+
+
+def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant,
+             early_exit: bool = False) -> tuple[bool, str | None]:
+    """Whether the run of ``scenario`` passes its verdict, and the first failure if not.
+
+    ``early_exit``: stop the run as soon as a criterion that can only get worse has failed
+    (:class:`_Watched`); the verdict is then exactly the full run's, but the first failure is not
+    known (None) — the full run names it."""
+    if early_exit:
+        try:
+            run = simulate(_Watched(controller, scenario, plant), scenario, fidelity, plant)
+        except _Failed:
+            return False, None
+    else:
+        run = simulate(controller, scenario, fidelity, plant)
     v = verdict(compute_metrics(run, plant), run)
     return v.passed, (None if v.passed else _criterion(v.failures[0]))
 
@@ -214,9 +270,12 @@ def _bracket_and_bisect(passes: Callable[[float], tuple[bool, str | None]], star
 def _search_point(controller: Any, plant: Plant, point: _Point, search: _Search) -> EnvelopePoint:
     template = search.templates[point.family]
     speed, failing, crit, runs = _bracket_and_bisect(
-        lambda s: survives(controller, scenario_of(template, point, s), point.fidelity, plant),
+        lambda s: survives(controller, scenario_of(template, point, s), point.fidelity, plant,
+                           early_exit=search.early_exit),
         min(max(template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.min_speed_U),
             search.max_speed_U), search)
+    if failing is not None and crit is None:   # stopped early: the full run names its first failure
+        crit = survives(controller, scenario_of(template, point, failing), point.fidelity, plant)[1]
     return EnvelopePoint(family=point.family, direction=point.direction, fidelity=point.fidelity,
                          duration_beats=point.duration_beats, speed_U=speed,
                          speed_m_per_s=speed * plant.vehicle.mean_flapping_speed, failing_speed_U=failing,
@@ -229,12 +288,6 @@ def _job(args: tuple[LoopSource, _Point, _Search]) -> EnvelopePoint:
     source, point, search = args
     controller, plant = source.build()
     return _search_point(controller, plant, point, search)
-
-
-def _map_jobs(jobs: list, workers: int, scheduler: str | None) -> list[EnvelopePoint]:
-    """The points of ``jobs``, in order, on the job graph's executor (a local pool or a Dask cluster)."""
-    return Executor(workers=min(workers, MAX_WORKERS), scheduler=scheduler, progress=False).map(
-        _job, jobs, desc="envelope")
 
 
 def _points(families: Sequence[str], fidelities: Sequence[str], duration: float,
@@ -263,11 +316,55 @@ def _check(families, fidelities, tolerance, directions, workers, min_speed_U, ma
         raise ArgumentError(f"envelope: workers must be a whole number >= 1, got {workers!r}")
 
 
+@dataclass
+class PendingEnvelope:
+    """An envelope whose point searches are submitted (:func:`submit_envelope`), not yet collected."""
+
+    controller: str
+    plant: Plant
+    tolerance: float
+    points: list[Job]
+
+
+def submit_envelope(controller: Any, graph: JobGraph, families: Sequence[str] | None = None,
+                    fidelities: Sequence[str] = ("linear",), *, tolerance: float = 0.02, plant: Plant | None = None,
+                    duration_beats: float = 20.0, durations: Sequence[float] = DURATIONS,
+                    directions: Sequence[str] | None = None, scenarios: Sequence[Scenario] | None = None,
+                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0, early_exit: bool = False) -> PendingEnvelope:
+    """Submit one job per envelope point (its whole bracket-and-bisect search) to ``graph``; the
+    arguments are :func:`envelope`'s.  On a pool or a cluster the workers rebuild the loop from its
+    :class:`~mavctl.sources.LoopSource` (a controller without one is refused); in this process the
+    searches run when collected (:func:`finish_envelope`)."""
+    families = tuple(FAMILIES if families is None else families)
+    _check(families, tuple(fidelities), tolerance, directions, 1, min_speed_U, max_speed_U)
+    plant = controller.plant if plant is None else plant
+    search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
+                     templates=_templates(scenarios, families), early_exit=bool(early_exit))
+    points = _points(families, tuple(fidelities), duration_beats, durations, directions)
+    if graph.executor.serial:
+        jobs = [graph.here(lambda p=p: _search_point(controller, plant, p, search)) for p in points]
+    else:
+        source = LoopSource.of(controller, plant)
+        if source is None:
+            raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
+                                "from (workers = 1 runs it here)")
+        jobs = [graph.submit(_job, (source, p, search)) for p in points]
+    return PendingEnvelope(controller.name, plant, float(tolerance), jobs)
+
+
+def finish_envelope(pending: PendingEnvelope) -> Envelope:
+    """Collect the points of :func:`submit_envelope` (waiting for them)."""
+    v = pending.plant.vehicle
+    return Envelope(controller=pending.controller, vehicle=v.name, U=v.mean_flapping_speed,
+                    tolerance=pending.tolerance, points=tuple(j.result() for j in pending.points))
+
+
 def envelope(controller: Controller, families: Sequence[str] | None = None, fidelities: Sequence[str] = ("linear",),
              *, tolerance: float = 0.02, plant: Plant | None = None, workers: int = 1, duration_beats: float = 20.0,
              durations: Sequence[float] = DURATIONS, directions: Sequence[str] | None = None,
              scenarios: Sequence[Scenario] | None = None, min_speed_U: float = 1e-4,
-             max_speed_U: float = 10.0, scheduler: str | None = None) -> Envelope:
+             max_speed_U: float = 10.0, scheduler: str | None = None,
+             executor: Executor | None = None, early_exit: bool = False) -> Envelope:
     """The largest disturbance of each family that ``controller`` survives.
 
     Parameters
@@ -279,28 +376,28 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     plant : the simulated plant (default the design plant); e.g. with other input limits
     workers : processes of a local pool (1: here)
     scheduler : address of a Dask scheduler (e.g. "tcp://10.0.0.5:8786"): search the points there
+    executor : an open :class:`~mavctl.jobs.Executor` to search on instead of ``workers``/``scheduler``
     duration_beats : the ``gust`` family's duration; durations : the ``gust_curve``'s [wingbeats]
     directions : gust and wind-step directions, keys of :data:`DIRECTIONS` (default: ±x, ±y,
         ±z for gusts, +x, +y, +z for wind steps)
     scenarios : the templates (default: the shipped scenario file)
     min_speed_U, max_speed_U : the search's smallest and largest size [U]
+    early_exit : stop each run as soon as a criterion that can only get worse has failed (see
+        :func:`survives`; the envelope is exactly the full runs' — the final failing size is re-run in
+        full to name its first failure).  Off by default: on the fruit fly's LQR and MPC the gusts fail
+        by settling and saturation, which it does not catch, so it saved nothing there.
     """
     families = tuple(FAMILIES if families is None else families)
     _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U)
-    plant = controller.plant if plant is None else plant
-    search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                     templates=_templates(scenarios, families))
-    points = _points(families, tuple(fidelities), duration_beats, durations, directions)
-    if scheduler is None and (workers == 1 or len(points) == 1):
-        results = [_search_point(controller, plant, p, search) for p in points]
-    else:
-        source = LoopSource.of(controller, plant)
-        if source is None:
-            raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
-                                "from (workers = 1 runs it here)")
-        results = _map_jobs([(source, p, search) for p in points], workers, scheduler)
-    return Envelope(controller=controller.name, vehicle=plant.vehicle.name, U=plant.vehicle.mean_flapping_speed,
-                    tolerance=float(tolerance), points=tuple(results))
+    one = len(_points(families, tuple(fidelities), duration_beats, durations, directions)) == 1
+    ex = executor if executor is not None else Executor(workers=1 if one and scheduler is None else
+                                                         min(workers, MAX_WORKERS), scheduler=scheduler, progress=False)
+    with ex, JobGraph(ex, "envelope", progress=False) as graph:
+        pending = submit_envelope(controller, graph, families, fidelities, tolerance=tolerance, plant=plant,
+                                  duration_beats=duration_beats, durations=durations, directions=directions,
+                                  scenarios=scenarios, min_speed_U=min_speed_U, max_speed_U=max_speed_U,
+                                  early_exit=early_exit)
+        return finish_envelope(pending)
 
 
 # -- command line ------------------------------------------------------------------------
