@@ -39,8 +39,11 @@ from .signals import FIDELITIES, STATES
 #: 0.1 U / 0.1 rad against 48 nodes and 8 RK4 steps, the fidelity's own steps per beat):
 #: 6 nodes 1.2e-2 (fruit fly), 1.8e-2 (hawkmoth), 3.6e-3 (bumblebee); 8 nodes 1.9e-3,
 #: 4.8e-3, 1.4e-3; 12 nodes 5.3e-4, 1.9e-3, 7.3e-4.  8 is the fewest within the 1%
-#: convergence tolerance on every vehicle, with a margin of 2 or more.
-AVERAGED_POINTS_PER_HALFSTROKE = 8
+#: convergence tolerance on every vehicle, with a margin of 2 or more — but at 8 the trim
+#: (solved on the plant's 24-node average) is no longer the averaged fidelity's equilibrium to
+#: round-off: the fruit fly's hover drifts 3e-6 m/s a beat in w (7e-5 of the weight), against
+#: < 1e-7 at 12, which tests/test_ekf.py checks.  So 12 it stays.
+AVERAGED_POINTS_PER_HALFSTROKE = 12
 
 #: the dynamic states of the periodic orbit: u v w p q r phi_b theta_b (psi_b and the
 #: position drift freely)
