@@ -142,7 +142,7 @@ def _submit_output_feedback(jobs: ControllerJobs, graph: JobGraph, scenarios: Se
                             fidelities: Sequence[str], request: OutputFeedbackRequest | None) -> str:
     """Submit the output-feedback runs of ``jobs``' law; returns the note (why there are none)."""
     if request is None:
-        return "output feedback: off (no sensors)"
+        return ""   # the pages say "no sensor set given"
     if on_estimate(jobs.controller):
         return "output feedback: the controller runs on its own estimate (its verification is output feedback)"
     fids = tuple(f for f in request.fidelities if f in fidelities) or request.fidelities

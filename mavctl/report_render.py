@@ -135,7 +135,7 @@ def _receive(conn, what: str) -> Any:
 
 def _parallel(d: Any, path: Path, runs: list[range]) -> int:
     ctx = mp.get_context("fork")
-    with tempfile.TemporaryDirectory(prefix="mavctl-pages-", dir=path.parent) as tmp:
+    with tempfile.TemporaryDirectory(prefix="mavctl-pages-") as tmp:   # not beside the report: a kill leaves nothing there
         parts = [Path(tmp) / f"part{k}.pdf" for k in range(len(runs))]
         pipes, procs = [], []
         try:

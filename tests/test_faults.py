@@ -84,12 +84,12 @@ def test_disk_full_during_the_report_write_is_one_line_exit_2(tmp_path, monkeypa
     """The CLI path: the report's render fails with ENOSPC after the compute."""
     import mavctl.report
 
-    def full(_data, path):
+    def full(_data, path, _workers=1):
         Path(path).write_bytes(b"%PDF-1.4 half")
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
     monkeypatch.setattr(mavctl.report, "render", full)
-    monkeypatch.setattr(mavctl.report, "gather", lambda *a, **k: None)
+    monkeypatch.setattr(mavctl.report, "gather_all", lambda vehicles, *a, **k: [None] * len(vehicles))
     monkeypatch.chdir(tmp_path)
     code = cli.main(["report", "fruit_fly", *REPORT, "-o", "r.pdf"])
     assert_refused(code, capsys.readouterr().err, tmp_path)

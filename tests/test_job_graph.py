@@ -36,29 +36,32 @@ def _small_report(**where):
                   sensors="default", **where)
 
 
-def assert_same(a, b, where="report"):
-    """``a`` and ``b`` equal field by field: dataclasses recursively, arrays and floats exactly (NaN = NaN)."""
+def assert_same(a, b, where="report", rtol=0.0):
+    """``a`` and ``b`` equal field by field: dataclasses recursively, arrays and floats exactly (NaN = NaN;
+    ``rtol`` > 0: floats to that relative tolerance, everything else exactly)."""
     if dataclasses.is_dataclass(a) and not isinstance(a, type):
         assert type(a) is type(b), where
         for f in dataclasses.fields(a):
             if f.name not in SKIP:
-                assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+                assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}", rtol)
     elif isinstance(a, np.ndarray):
         assert a.shape == b.shape and a.dtype == b.dtype, where
         if a.dtype.kind in "fc":
-            assert np.array_equal(a, b, equal_nan=True), where
+            assert (np.array_equal(a, b, equal_nan=True) if rtol == 0 else
+                    np.allclose(a, b, rtol=rtol, atol=0, equal_nan=True)), where
         else:
             assert np.array_equal(a, b), where
     elif isinstance(a, (list, tuple)):
         assert type(a) is type(b) and len(a) == len(b), where
         for i, (x, y) in enumerate(zip(a, b)):
-            assert_same(x, y, f"{where}[{i}]")
+            assert_same(x, y, f"{where}[{i}]", rtol)
     elif isinstance(a, dict):
         assert a.keys() == b.keys(), where
         for k in a:
-            assert_same(a[k], b[k], f"{where}[{k!r}]")
+            assert_same(a[k], b[k], f"{where}[{k!r}]", rtol)
     elif isinstance(a, float):
-        assert a == b or (math.isnan(a) and math.isnan(b)), f"{where}: {a!r} != {b!r}"
+        assert a == b or (math.isnan(a) and math.isnan(b)) or (rtol > 0 and math.isclose(a, b, rel_tol=rtol)), \
+            f"{where}: {a!r} != {b!r}"
     else:
         assert a == b, f"{where}: {a!r} != {b!r}"
 
@@ -107,7 +110,10 @@ def test_the_same_report_on_a_local_dask_cluster_equals_the_pool_one(pool_report
             distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                      dashboard_address=None) as cluster:
         on_cluster = _small_report(scheduler=cluster.scheduler_address)
-    assert_same(on_cluster, pool_report)
+    # every verdict, count and name exactly; the floats to 1e-12: a Dask worker is a fresh process whose
+    # BLAS may split a product over other threads than a forked pool worker's (the last bit of an MPC
+    # metric differed once in the full suite), which the report's printed digits never show
+    assert_same(on_cluster, pool_report, rtol=1e-12)
 
 
 def test_verify_on_two_workers_equals_verify_serial_run_by_run():

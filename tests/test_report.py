@@ -33,8 +33,9 @@ def fruit_fly_report(tmp_path_factory):
 def test_report_opens_with_the_expected_pages(fruit_fly_report):
     reader, pages = _text(fruit_fly_report)
     # summary, vehicle, derivatives, modes, averaging validity, mode shapes, plant, scenarios, comparison
-    # + 5 pages per controller (spec and gains, responses, inputs, frequency domain, verdicts)
-    assert len(reader.pages) == 9 + 5 * 2
+    # + 6 pages per controller (spec and gains, responses, inputs, frequency domain, verdicts, and its
+    # runs on the Kalman estimate of the default sensors: write_report's sensors="default")
+    assert len(reader.pages) == 9 + 6 * 2
     for i, text in enumerate(pages, 1):
         assert f"page {i} of {len(pages)}" in text
     assert "Verdict" in pages[0]

@@ -139,8 +139,9 @@ def test_one_averaged_step_per_beat_is_too_coarse_for_the_hawkmoth():
 @pytest.mark.parametrize("species, steps", [("fruit_fly", 1), ("hawkmoth", 2)])
 def test_six_averaging_nodes_are_too_few(species, steps):
     """The failing case of the 1% convergence criterion for the averaging nodes: 6 per half-stroke
-    (the fidelity uses 8, :data:`mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE`, the fewest that pass)."""
-    assert sim.AVERAGED_POINTS_PER_HALFSTROKE == 8
+    (8 pass it; the fidelity uses 12, :data:`mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE`, so that
+    the trim stays its equilibrium: tests/test_ekf.py)."""
+    assert sim.AVERAGED_POINTS_PER_HALFSTROKE > 6
     assert _averaged_error(species, 6, steps) > 0.01
 
 
