@@ -15,6 +15,14 @@ command passes the deadband (a change smaller than it is ignored), then the resp
 (the ZOH-discrete filter at the law's sample time; the position at the end of the sample is
 applied over it, so an infinite bandwidth passes the command unchanged), then the rate limit.
 The closed loop's range and rate limits still apply after it.
+
+A vehicle file's ``[actuators.<input>]`` table may give the same dynamics keys (:data:`DYNAMICS`:
+order, bandwidth or bandwidth_per_beat, damping, deadband) beside its range and ``rate``; they are
+validated here (:func:`vehicle_dynamics`) into ``Vehicle.actuator_dynamics``.  Such a response has
+no rate limit of its own: the vehicle's ``rate`` limits its output in the closed loop, as for any
+vehicle.  :func:`mavctl.closed_loop.simulate` always puts a law behind its vehicle's dynamics
+(:func:`behind_vehicle_actuators`), unless the law is already behind :class:`WithActuators` — an
+actuator file given explicitly replaces the vehicle's model.
 """
 
 from __future__ import annotations
@@ -32,7 +40,8 @@ from ._schema import Number, Quantity, Table, Validator, in_range, nonnegative, 
 from .errors import ArgumentError, SpecFileError
 from .signals import INPUTS
 
-__all__ = ["Actuator", "ActuatorSet", "WithActuators", "load_actuators", "parse_actuators"]
+__all__ = ["DYNAMICS", "Actuator", "ActuatorSet", "WithActuators", "behind_actuators", "behind_vehicle_actuators",
+           "load_actuators", "parse_actuators", "vehicle_dynamics"]
 
 
 @dataclass(frozen=True)
@@ -54,23 +63,44 @@ class Actuator:
 
 @dataclass(frozen=True)
 class ActuatorSet:
-    """The validated ``[actuators]`` table: one :class:`Actuator` per input named."""
+    """The validated ``[actuators]`` table: one :class:`Actuator` per input named; ``source``: where
+    the model comes from (``"actuator file PATH"`` or ``"vehicle file PATH"``)."""
 
     actuators: tuple[Actuator, ...]
+    source: str = ""
+
+    @property
+    def origin(self) -> str:
+        """``"vehicle file"``, ``"actuator file"`` or ``""``: the kind of :attr:`source`."""
+        return next((k for k in ("vehicle file", "actuator file") if self.source.startswith(k)), "")
+
+    def restricted(self, inputs: tuple[str, ...]) -> "ActuatorSet | None":
+        """The actuators of ``inputs`` only (None: none of them has one)."""
+        kept = tuple(a for a in self.actuators if a.input in inputs)
+        return ActuatorSet(kept, self.source) if kept else None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"actuators": [dict(vars(a)) for a in self.actuators],
+        return {"source": self.source, "actuators": [dict(vars(a)) for a in self.actuators],
                 "units": {"bandwidth": "Hz", "bandwidth_per_beat": "1/wingbeat", "rate_limit": "input unit/s"}}
 
 
-_ACTUATOR = {
+#: The dynamics keys of one input's actuator, in an actuator file and in a vehicle file.
+DYNAMICS = {
     "order": Number(required=False, default=1, integer=True, check=in_range(1, 2)),
     "bandwidth": Quantity("frequency", required=False, check=positive),
     "bandwidth_per_beat": Number(required=False, check=positive),
     "damping": Number(required=False, default=0.7, check=in_range(0.0, 10.0, lo_open=True)),
-    "rate_limit": Number(required=False, check=positive),
     "deadband": Number(required=False, default=0.0, check=nonnegative),
 }
+_ACTUATOR = {**DYNAMICS, "rate_limit": Number(required=False, check=positive)}
+
+
+def _actuator(v: Validator, name: str, a: dict, rate_limit: float | None) -> Actuator:
+    """The :class:`Actuator` of input ``name`` from its validated table ``a`` (the :data:`DYNAMICS` keys)."""
+    if (a["bandwidth"] is None) == (a["bandwidth_per_beat"] is None):
+        v.fail(f"actuators.{name}", "give exactly one of bandwidth (e.g. { value = 40, unit = \"Hz\" }) and "
+               "bandwidth_per_beat (cycles per wingbeat)")
+    return Actuator(input=name, rate_limit=rate_limit, **{k: a[k] for k in DYNAMICS})
 
 
 def parse_actuators(data: dict, path: str | Path = "<actuators>") -> ActuatorSet:
@@ -83,13 +113,27 @@ def parse_actuators(data: dict, path: str | Path = "<actuators>") -> ActuatorSet
         if name not in data["actuators"]:
             continue
         a = d["actuators"][name]
-        if (a["bandwidth"] is None) == (a["bandwidth_per_beat"] is None):
-            v.fail(f"actuators.{name}", "give exactly one of bandwidth (e.g. { value = 40, unit = \"Hz\" }) and "
-                   "bandwidth_per_beat (cycles per wingbeat)")
-        out.append(Actuator(input=name, **a))
+        out.append(_actuator(v, name, a, a["rate_limit"]))
     if not out:
         v.fail("actuators", f"names no input (allowed: {', '.join(INPUTS)})")
-    return ActuatorSet(tuple(out))
+    return ActuatorSet(tuple(out), f"actuator file {path}")
+
+
+def vehicle_dynamics(raw: dict, validated: dict, inputs: tuple[str, ...], v: Validator) -> ActuatorSet | None:
+    """The actuator dynamics of a vehicle file: ``raw`` and ``validated`` its ``[actuators]`` table as
+    read and as validated (with the :data:`DYNAMICS` keys in each input's table), ``inputs`` the
+    vehicle's inputs.  An input's table gives dynamics when it has any :data:`DYNAMICS` key; its
+    rate limit is the vehicle's ``rate`` (applied by the closed loop), so the response has none.
+    None: no input has dynamics (ideal actuators)."""
+    out = []
+    for name, table in raw.items():
+        if not isinstance(table, dict) or not any(k in table for k in DYNAMICS):
+            continue
+        if name not in inputs:
+            v.fail(f"actuators.{name}", f"has actuator dynamics but is not one of the vehicle's inputs "
+                   f"({', '.join(inputs)})")
+        out.append(_actuator(v, name, validated[name], None))
+    return ActuatorSet(tuple(out), f"vehicle file {v.path}") if out else None
 
 
 def load_actuators(path: str | Path) -> ActuatorSet:
@@ -115,7 +159,7 @@ def _response(a: Actuator, flap_frequency: float, dt: float) -> tuple[np.ndarray
 class WithActuators:
     """``law`` whose commands pass through the actuators of ``actuators`` (see the module docstring)."""
 
-    def __init__(self, law: Any, actuators: ActuatorSet):
+    def __init__(self, law: Any, actuators: ActuatorSet, plant: Any = None):
         self.law, self.actuators = law, actuators
         self.inputs, self.dt = tuple(law.inputs), law.dt
         unknown = [a.input for a in actuators.actuators if a.input not in self.inputs]
@@ -123,7 +167,7 @@ class WithActuators:
             raise ArgumentError(f"actuator for {unknown[0]!r}: not an input of the controller "
                                 f"(inputs: {', '.join(self.inputs)})")
         self.name = getattr(law, "name", type(law).__name__)
-        plant = law.plant
+        plant = law.plant if plant is None else plant
         dt = plant.dt if law.dt is None else law.dt
         self._dt = dt
         self._models = {self.inputs.index(a.input): (a, *_response(a, plant.flap_frequency, dt))
@@ -158,3 +202,24 @@ class WithActuators:
             out[j] = y
         self._out = out
         return out
+
+
+def behind_actuators(law: Any) -> bool:
+    """True when ``law``, or a law it wraps (its ``law`` attribute, e.g. an OutputFeedback's), is a
+    :class:`WithActuators`."""
+    while law is not None:
+        if isinstance(law, WithActuators):
+            return True
+        law = vars(law).get("law") if hasattr(law, "__dict__") else None
+    return False
+
+
+def behind_vehicle_actuators(law: Any, plant: Any) -> Any:
+    """``law`` behind ``plant``'s vehicle's actuator dynamics (those of ``plant``'s inputs), or ``law``
+    itself when the vehicle has none or ``law`` is already behind actuators (an explicit model
+    replaces the vehicle's)."""
+    dynamics = getattr(plant.vehicle, "actuator_dynamics", None)
+    dynamics = None if dynamics is None else dynamics.restricted(tuple(plant.inputs))
+    if dynamics is None or behind_actuators(law):
+        return law
+    return WithActuators(law, dynamics, plant)

@@ -226,7 +226,9 @@ def _hardware_in_the_loop(args: argparse.Namespace):
     from .output_feedback import output_feedback
     from .sensors import load_sensors
 
+    # an actuator file replaces the vehicle's model; without one, simulate flies the vehicle's
     actuators = None if args.actuators is None else load_actuators(args.actuators)
+    flown = actuators if actuators is not None else load_vehicle(args.plant).actuator_dynamics
     sensors = None if args.sensors is None else load_sensors(None if args.sensors == "default" else args.sensors)
     if args.estimator is not None and sensors is None:
         raise ArgumentError("--estimator goes with --sensors FILE (the estimator runs on the sensors)")
@@ -238,7 +240,7 @@ def _hardware_in_the_loop(args: argparse.Namespace):
         return law if sensors is None else output_feedback(law, sensors, args.seed, estimator=estimator)
     settings = {"sensors": None if sensors is None else sensors.to_dict(),
                 "estimator": None if sensors is None else estimator,
-                "actuators": None if actuators is None else actuators.to_dict()}
+                "actuators": None if flown is None else flown.to_dict()}
     return wrap, settings
 
 

@@ -10,7 +10,9 @@ The fidelities (:data:`FIDELITIES`; the one-beat maps are in :mod:`mavctl.simula
 
 The controller samples once per wingbeat (or every whole number of beats) and its
 output is held for the beat(s) — the wing kinematics change once per beat.  Actuator
-saturation (range and rate limits of the vehicle file) always applies; one beat of
+saturation (range and rate limits of the vehicle file) always applies, and so do the vehicle's
+actuator dynamics (``Vehicle.actuator_dynamics``, :mod:`mavctl.actuators`: a law not already
+behind :class:`~mavctl.actuators.WithActuators` is put behind them); one beat of
 input delay and sensor noise are options.  States are perturbations from the hover
 trim (the trim state is zero: body aligned with the stroke plane, at rest).
 
@@ -28,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from .actuators import behind_vehicle_actuators
 from .controllers.base import Controller, Design, state_problem
 from .errors import ArgumentError
 from .plant import Plant
@@ -142,8 +145,13 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
     plant : Plant, optional — the simulated plant (default: ``controller.plant``, the
         design plant; the nonlinear fidelities use its blade-element model and trim)
     options : SimulationOptions
+
+    The simulated vehicle's actuator dynamics apply to the law's commands, unless the law is
+    already behind :class:`~mavctl.actuators.WithActuators` (an explicit actuator model replaces
+    the vehicle's); ``Run.u_command`` is then the actuators' output.
     """
     plant = _simulated_plant(controller, plant)
+    controller = behind_vehicle_actuators(controller, plant)
     step = stepper(plant, fidelity, options.resolved_steps_per_beat)
     every = _sample_wingbeats(controller, plant)
     K, m, v = scenario.beats, len(plant.inputs), plant.vehicle

@@ -151,11 +151,12 @@ class _Lanes:
 def simulate_many(controller: Any, scenarios: Sequence[Scenario], fidelity: str = "linear",
                   plant: Plant | None = None, options: SimulationOptions = SimulationOptions()) -> list[Run]:
     """:func:`mavctl.closed_loop.simulate` of each of ``scenarios`` (same arguments), the
-    scenarios simulated together when the law is linear (:func:`is_linear_law`), else one
-    after the other.  Returns the runs in the order of ``scenarios``; the controller itself
+    scenarios simulated together when the law is linear (:func:`is_linear_law`) and the vehicle
+    has no actuator dynamics, else one after the other.  Returns the runs in the order of ``scenarios``; the controller itself
     is left reset."""
     scenarios = list(scenarios)
-    if not is_linear_law(controller):
+    if not is_linear_law(controller) or getattr(_simulated_plant(controller, plant).vehicle,
+                                                "actuator_dynamics", None) is not None:
         return [simulate(controller, s, fidelity, plant, options) for s in scenarios]
     plant = _simulated_plant(controller, plant)
     step = stepper(plant, fidelity, options.resolved_steps_per_beat)

@@ -294,7 +294,7 @@ def actuator_lines(actuators) -> list[tuple[str, str]]:
     limit, deadband (in the input's SI unit); one ("actuators", :data:`IDEAL_ACTUATORS`) for None."""
     if actuators is None:
         return [("actuators", IDEAL_ACTUATORS)]
-    out = []
+    out = [("model", actuators.source)] if actuators.source else []
     for a in actuators.actuators:
         unit = INPUT_UNITS.get(a.input, "")
         bw = (f"{fmt_number(a.bandwidth, 4)} Hz" if a.bandwidth is not None
@@ -312,5 +312,6 @@ def closed_loop_chain(sensors, kalman, law: str, actuators) -> str:
     est = "" if kalman is None else \
         f" → Kalman filter at {fmt_number(1.0 / kalman.dt, 4)} Hz ({len(kalman.states)} states)"
     act = "ideal actuators" if actuators is None else \
-        "actuators on " + ", ".join(a.input for a in actuators.actuators)
+        "actuators on " + ", ".join(a.input for a in actuators.actuators) + \
+        (f" (the {actuators.origin}'s model)" if actuators.origin else "")
     return f"{sens}{est} → {law} → {act}"

@@ -136,7 +136,8 @@ class ReportData:
     monte_carlo_samples, performance_samples : the campaign sizes asked for (0: off)
     envelope_enabled : whether the envelope was asked for
     sensors : SensorSet | None — the sensor set of the output-feedback runs (None: none run)
-    actuators : ActuatorSet | None — the actuator model every closed-loop run used (None: ideal — commands
+    actuators : ActuatorSet | None — the actuator model every closed-loop run used: the actuator file's if
+        given, else the vehicle file's (``Vehicle.actuator_dynamics``; None: ideal — commands
         applied at once within the vehicle file's range and rate limits)
     """
 
@@ -317,6 +318,8 @@ def _prepare(vehicle, specs, fidelities, scenarios, monte_carlo_samples, envelop
     if not scenarios:
         raise ArgumentError("no scenarios to report on")
     sensor_set, actuator_set, hardware_files = hardware(sensors, actuators)
+    if actuator_set is None:       # no actuator model given: the vehicle's own (None: ideal)
+        actuator_set = v.actuator_dynamics
     o = _Options(fidelities, monte_carlo_samples, performance_samples, envelope, perturbation, seed, time_steps,
                  sensor_set, actuator_set, None if envelope_directions is None else tuple(envelope_directions))
     inputs = [("vehicle", v.path or v.name, Path(v.path) if v.path and Path(v.path).is_file() else None)]

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import _files
+from .actuators import DYNAMICS, ActuatorSet, vehicle_dynamics
 from ._schema import (DEG, Number, NumberList, Quantity, String, StringList, Table, Validator, identifier, in_range,
                       positive)
 from .errors import VehicleFileError
@@ -79,7 +80,8 @@ DEFAULT_INPUTS: tuple[str, ...] = ("stroke_amplitude", "stroke_amplitude_differe
 
 def _actuator_schema(kind: str) -> dict[str, Any]:
     """min, max (perturbations about trim: within ±1 for a number, ±180° for an angle, ±1 kHz for
-    a frequency) and an optional positive, finite rate limit per second."""
+    a frequency), an optional positive, finite rate limit per second, and the actuator dynamics
+    keys of :data:`mavctl.actuators.DYNAMICS`."""
     bound, unit, scale = {"number": (1.0, "", 1.0), "angle": (math.pi, "deg", DEG),
                           "frequency": (MAX_FREQUENCY, "Hz", 1.0)}[kind]
     if kind == "number":
@@ -93,7 +95,7 @@ def _actuator_schema(kind: str) -> dict[str, Any]:
                          doc="most negative perturbation below trim"),
             "max": value(check=in_range(0.0, bound, lo_open=True, unit=unit, scale=scale),
                          doc="largest perturbation above trim"),
-            "rate": rate}
+            "rate": rate, **DYNAMICS}
 
 
 #: The schema of a vehicle file (version 1).
@@ -228,6 +230,8 @@ class Vehicle:
     inputs : tuple[str] — the control inputs (conventions §5)
     actuator_limits : tuple of (input, min, max, rate) — perturbation range about trim and
         rate limit per second, SI; see :meth:`limits`
+    actuator_dynamics : ActuatorSet or None — the actuators' responses (None: ideal), always
+        simulated in the closed loop (:mod:`mavctl.actuators`)
     """
 
     name: str
@@ -258,6 +262,7 @@ class Vehicle:
     chord_table: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     inputs: tuple[str, ...] = DEFAULT_INPUTS
     actuator_limits: tuple[tuple[str, float, float, float], ...] = ()
+    actuator_dynamics: ActuatorSet | None = None
     label: str = ""
     path: str | None = field(default=None, compare=False)
 
@@ -392,9 +397,10 @@ def _check_chord_table(v: "Vehicle", fail) -> None:
 
 def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
     """Validate an already-parsed vehicle file (a dict) and build the :class:`Vehicle`."""
-    d = Validator(path, VehicleFileError).table(data, SCHEMA)
+    validator = Validator(path, VehicleFileError)
+    d = validator.table(data, SCHEMA)
     body, wing, kin, env, trim = d["body"], d["wing"], d["kinematics"], d["environment"], d["trim"]
-    act = d["actuators"]
+    act, raw_act = d["actuators"], data.get("actuators", {})
     limits = []
     for name in ACTUATOR_KINDS:
         if act.get(name):
@@ -417,6 +423,7 @@ def parse_vehicle(data: dict, path: str | Path = "<vehicle>") -> Vehicle:
         air_density=env["air_density"], gravity=env["gravity"], trim_variable=trim["variable"],
         max_stroke_amplitude=trim["max_stroke_amplitude"], max_flap_frequency=trim["max_flap_frequency"],
         inputs=act["inputs"], actuator_limits=tuple(limits), path=str(path),
+        actuator_dynamics=vehicle_dynamics(raw_act, act, act["inputs"], validator),
     )
     _check_physics(vehicle, str(path))
     return vehicle
