@@ -41,7 +41,7 @@ from .errors import ArgumentError, SpecFileError
 from .signals import INPUTS
 
 __all__ = ["DYNAMICS", "Actuator", "ActuatorSet", "WithActuators", "behind_actuators", "behind_vehicle_actuators",
-           "load_actuators", "parse_actuators", "vehicle_dynamics"]
+           "load_actuators", "parse_actuators", "response", "vehicle_dynamics"]
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ def load_actuators(path: str | Path) -> ActuatorSet:
     return parse_actuators(_files.read_toml(p, SpecFileError), p)
 
 
-def _response(a: Actuator, flap_frequency: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def response(a: Actuator, flap_frequency: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """(Φ, Γ) of the actuator's ZOH-discrete response over ``dt`` [s]; state (position[, rate])."""
     w = 2 * math.pi * a.bandwidth_hz(flap_frequency)
     if a.order == 1:
@@ -170,7 +170,7 @@ class WithActuators:
         plant = law.plant if plant is None else plant
         dt = plant.dt if law.dt is None else law.dt
         self._dt = dt
-        self._models = {self.inputs.index(a.input): (a, *_response(a, plant.flap_frequency, dt))
+        self._models = {self.inputs.index(a.input): (a, *response(a, plant.flap_frequency, dt))
                         for a in actuators.actuators}
         self.reset()
 

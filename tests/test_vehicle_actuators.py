@@ -209,3 +209,88 @@ def test_the_vehicle_model_reaches_the_report_data(tmp_path):
                   monte_carlo_samples=0, performance_samples=0, envelope=False, time_steps=False)
     assert data.actuators == load_vehicle(path).actuator_dynamics
     assert data.actuators.origin == "vehicle file"
+
+
+# -- design with the actuator states (spec actuator_states = true) -------------------------------
+
+def _aware_spec():
+    import dataclasses
+
+    from mavctl.controllers.spec import load_spec
+
+    return dataclasses.replace(load_spec("lqr"), actuator_states=True)
+
+
+def _failures(controller, names=("step_x", "gust_side")):
+    out = set()
+    for name in names:
+        run = simulate(controller, SCENARIOS[name], "linear")
+        out |= {f"{name}: {f.criterion}" for f in verdict(compute_metrics(run, controller.plant), run).failures}
+    return out
+
+
+@pytest.mark.parametrize("order, per_beat", [(1, 0.05), (2, 0.1)])
+def test_the_actuator_aware_lqr_flies_where_the_plain_lqr_fails(order, per_beat):
+    """First order at 0.05 cycles per beat, second order (damping 0.7) at 0.1: the plain LQR fails (it
+    diverges on gust_side), the LQR designed with the actuator states passes step_x and gust_side."""
+    v = _vehicle(**_every_input(lambda j: {"order": order, "bandwidth_per_beat": per_beat}))
+    plain, aware = design_for(v, "lqr"), design_for(v, _aware_spec())
+    assert _failures(plain) & {"gust_side: attitude_limit", "gust_side: settle_wingbeats"}
+    assert _failures(aware) == set()
+    assert aware.stable and aware.design.riccati_residual < 1e-8
+    assert aware.design.K_actuators.shape == (len(v.inputs), order * len(v.inputs))
+
+
+def test_the_actuator_aware_design_has_the_augmented_closed_loop():
+    """eig of the augmented model closed by [K, K_z] are the design's eigenvalues (the identity, not a snapshot)."""
+    from mavctl.controllers.actuator_aware import actuator_model
+    from mavctl.controllers.base import design_matrices
+
+    v = _vehicle(stroke_amplitude={"order": 2, "bandwidth_per_beat": 0.2}, stroke_offset={"bandwidth_per_beat": 0.1})
+    aware = design_for(v, _aware_spec())
+    A, B, dt = design_matrices(aware.plant, aware.spec)
+    Phi, Gamma, M, N = actuator_model(aware.plant, dt)
+    assert Phi.shape == (3, 3)
+    A_big = np.block([[A, B @ M], [np.zeros((3, len(A))), Phi]])
+    B_big = np.vstack([B @ N, Gamma])
+    K_big = np.hstack([aware.K, aware.design.K_actuators])
+    got = np.sort_complex(np.linalg.eigvals(A_big - B_big @ K_big))
+    np.testing.assert_allclose(got, np.sort_complex(aware.closed_loop_eigenvalues), atol=1e-9)
+
+
+def test_at_infinite_bandwidth_the_actuator_aware_lqr_is_the_plain_lqr(ideal):
+    v = _vehicle(**_every_input(lambda j: {"order": 1 + j % 2, **FAST}))
+    aware = design_for(v, _aware_spec())
+    np.testing.assert_allclose(aware.K, ideal.K, rtol=1e-9, atol=1e-9 * np.abs(ideal.K).max())
+    assert np.abs(aware.design.K_actuators).max() < 1e-9 * np.abs(ideal.K).max()
+    a, b = simulate(ideal, SCENARIOS["step_x"], "linear"), simulate(aware, SCENARIOS["step_x"], "linear")
+    assert np.nanmax(np.abs(a.x - b.x)) < 1e-9 * np.nanmax(np.abs(a.x))
+
+
+def test_an_ideal_vehicle_gives_the_plain_lqr_with_no_actuator_states(ideal):
+    aware = design_for("fruit_fly", _aware_spec())
+    assert aware.design.K_actuators.shape == (len(ideal.inputs), 0)
+    np.testing.assert_allclose(aware.K, ideal.K, rtol=1e-12)
+
+
+@pytest.mark.parametrize("extra, key", [('type = "mpc"', "actuator_states"),
+                                        ('time = "continuous"', "actuator_states"),
+                                        ('actuator_states = 1', "actuator_states")])
+def test_bad_actuator_states_keys_are_one_line_errors(tmp_path, extra, key):
+    from mavctl.controllers.spec import load_spec
+    from mavctl.errors import SpecFileError
+
+    text = _files.resolve("lqr", "controllers", SpecFileError).read_text()
+    key_line = "actuator_states = true\n"
+    if extra.startswith("actuator_states"):
+        key_line = extra + "\n"
+    else:
+        name = extra.split(" ")[0]
+        text = "\n".join(line for line in text.splitlines() if not line.startswith(f"{name} ")) + "\n"
+        key_line += extra + "\n"
+    text = text.replace("integral_action = true\n", "integral_action = true\n" + key_line)
+    path = tmp_path / "spec.toml"
+    path.write_text(text)
+    with pytest.raises(SpecFileError) as err:
+        load_spec(path)
+    assert str(err.value).startswith(f"{path}: {key}") and "\n" not in str(err.value)

@@ -90,8 +90,13 @@ class LQRDesign(Design):
 
 
 def design_lqr(plant: Plant, spec: ControllerSpec) -> Controller:
-    """An LQR controller from Bryson weights of the spec, on the continuous or discrete plant."""
+    """An LQR controller from Bryson weights of the spec, on the continuous or discrete plant (with
+    ``actuator_states``: on the plant augmented with the vehicle's actuators, :mod:`.actuator_aware`)."""
     plant.require_stabilizable()
+    if spec.actuator_states:
+        from .actuator_aware import design_lqr_with_actuators
+
+        return design_lqr_with_actuators(plant, spec)
     A, B, dt = design_matrices(plant, spec)
     Q, R = bryson_weights(plant, spec)
     result = lqr_gain(A, B, Q, R, dt)

@@ -81,6 +81,9 @@ SCHEMA: dict[str, Any] = {
                            doc="where the design plant's A comes from (floquet: the once-per-wingbeat "
                                "monodromy plant of the periodic hover)"),
     "integral_action": Bool(required=False, default=False, doc="integrate the position error (x, y, z)"),
+    "actuator_states": Bool(required=False, default=False,
+                            doc="design on the plant augmented with the vehicle's discrete actuator states "
+                                "(lqr and lqg, discrete; the law propagates its own copy of them)"),
     "reference_filter_wingbeats": Number(required=False, default=0.0, check=in_range(0.0, 1000.0),
                                          doc="time constant of a first-order filter on the reference, in wingbeats "
                                              "(0: none; lqr and pole_placement): a step command is followed "
@@ -278,6 +281,7 @@ class ControllerSpec:
     path: str | None = None
     reference_filter_wingbeats: float = 0.0
     estimator: EstimatorOptions | None = None
+    actuator_states: bool = False
 
     @property
     def discrete(self) -> bool:
@@ -321,6 +325,9 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
     if d["type"] in ("mpc", "nmpc") and d["time"] != "discrete":
         raise SpecFileError(f"{path}: time: {d['type']} works on the discrete plant; got {d['time']!r}")
     _check_design_model(d, path)
+    if d["actuator_states"] and (d["type"] not in ("lqr", "lqg") or d["time"] != "discrete"):
+        raise SpecFileError(f"{path}: actuator_states: the actuator-state design is for a discrete lqr or lqg "
+                            f"(got type = {d['type']!r}, time = {d['time']!r})")
     estimator = _estimator_options(d, raw, path)
     poles = d["poles"]
     for axis in ("heave", "longitudinal", "lateral"):
@@ -342,7 +349,7 @@ def parse_spec(data: dict, path: str | Path = "<spec>") -> ControllerSpec:
                           integral_action=d["integral_action"], weights=_typed(Weights, d["weights"]),
                           poles=pole_spec, mpc=_typed(MPCOptions, d["mpc"]), nmpc=_typed(NMPCOptions, d["nmpc"]),
                           path=str(path), reference_filter_wingbeats=float(d["reference_filter_wingbeats"]),
-                          estimator=estimator)
+                          estimator=estimator, actuator_states=d["actuator_states"])
 
 
 def _estimator_options(d: dict, raw: dict, path: str | Path) -> EstimatorOptions | None:
