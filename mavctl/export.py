@@ -274,6 +274,10 @@ def package_files(controller: Controller, fmt: str = "c", precision: str = "doub
                   inputs_files: Sequence[str | Path] = ()) -> dict[str, str]:
     """Relative path -> text of every file of the package (see the module docstring)."""
     _check_choices(fmt, precision)
+    k_actuators = getattr(getattr(controller, "design", None), "K_actuators", None)
+    if k_actuators is not None and np.size(k_actuators):
+        raise ExportError(f"controller {controller.name!r}: a law designed with actuator states "
+                          "(actuator_states = true) cannot be exported yet (its actuator copy is not in the package)")
     data = controller_json(controller, precision)
     data["input_files"] = _input_files(controller, inputs_files)
     files: dict[str, str] = {}

@@ -294,3 +294,13 @@ def test_bad_actuator_states_keys_are_one_line_errors(tmp_path, extra, key):
     with pytest.raises(SpecFileError) as err:
         load_spec(path)
     assert str(err.value).startswith(f"{path}: {key}") and "\n" not in str(err.value)
+
+
+def test_a_law_with_actuator_states_is_not_exported_half(tmp_path):
+    from mavctl.errors import ExportError
+    from mavctl.export import export_controller
+
+    aware = design_for(_vehicle(stroke_offset={"bandwidth_per_beat": 0.1}), _aware_spec())
+    with pytest.raises(ExportError) as err:
+        export_controller(aware, tmp_path / "out", fmt="json")
+    assert "actuator_states" in str(err.value) and not (tmp_path / "out").exists()
