@@ -144,7 +144,7 @@ def _submit_output_feedback(jobs: ControllerJobs, graph: JobGraph, scenarios: Se
     if request is None:
         return ""   # the pages say "no sensor set given"
     if on_estimate(jobs.controller):
-        return "output feedback: the controller runs on its own estimate (its verification is output feedback)"
+        return "the controller runs on its own estimate (its verification is output feedback)"
     fids = tuple(f for f in request.fidelities if f in fidelities) or request.fidelities
     try:
         law = output_feedback(jobs.law, request.sensors, request.seed)

@@ -21,8 +21,13 @@ def design_rows(c: Controller) -> list[list[str]]:
                f"({fmt_number(p.flap_frequency / c.sample_wingbeats, 4)} Hz)"
     else:
         rate = "continuous design, applied once per wingbeat"
-    rows = [["type", c.kind], ["update rate", rate], ["design model", c.design_model_name],
+    kalman = getattr(c, "kalman", None) if getattr(c, "sensors", None) is not None else None
+    kind = c.kind if spec is None or spec.type == c.kind else f"{spec.type} ({c.kind} on the Kalman estimate)"
+    rows = [["type", kind], ["update rate", rate], ["design model", c.design_model_name],
             ["integral action", "on (x, y, z)" if c.integral else "off"]]
+    if kalman is not None:
+        rows.append(["estimator", f"sensors {c.sensors.name}, {fmt_number(1.0 / kalman.dt, 4)} Hz, "
+                                  f"{len(kalman.states)} states"])
     if spec is None:
         return rows + [["spec", "none (gain designed elsewhere)"]]
     if spec.type == "mpc":
