@@ -47,8 +47,13 @@ def assert_same(a, b, where="report", rtol=0.0):
     elif isinstance(a, np.ndarray):
         assert a.shape == b.shape and a.dtype == b.dtype, where
         if a.dtype.kind in "fc":
-            assert (np.array_equal(a, b, equal_nan=True) if rtol == 0 else
-                    np.allclose(a, b, rtol=rtol, atol=0, equal_nan=True)), where
+            if rtol == 0:
+                assert np.array_equal(a, b, equal_nan=True), where
+            else:   # to rtol of the array's largest entry (a state that is 1e-20 at hover has no digits to match)
+                finite = np.isfinite(a)
+                scale = float(np.max(np.abs(a[finite]))) if finite.any() else 0.0
+                assert np.array_equal(finite, np.isfinite(b)) and np.allclose(
+                    a, b, rtol=rtol, atol=rtol * scale, equal_nan=True), where
         else:
             assert np.array_equal(a, b), where
     elif isinstance(a, (list, tuple)):
@@ -75,6 +80,11 @@ def test_assert_same_finds_a_difference():
         assert_same({"a": [x]}, {"a": [y]})
     with pytest.raises(AssertionError):
         assert_same((1.0,), (1.0 + 1e-16 * 2,))
+    z = x.copy()
+    z[3] *= 1 + 1e-9                                  # beyond 1e-12 of the largest entry: fails the tolerant mode
+    with pytest.raises(AssertionError):
+        assert_same({"a": [x]}, {"a": [z]}, rtol=1e-12)
+    assert_same({"a": [x]}, {"a": [y]}, rtol=1e-12)   # one bit passes it
 
 
 @pytest.fixture(scope="module")
