@@ -120,11 +120,12 @@ def test_the_same_report_on_a_local_dask_cluster_equals_the_pool_one(pool_report
             distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                      dashboard_address=None) as cluster:
         on_cluster = _small_report(scheduler=cluster.scheduler_address)
-    # every verdict, count and name exactly; the floats to 1e-9: a Dask worker is a fresh process whose
+    # every verdict, count and name exactly; the floats to 1e-6: a Dask worker is a fresh process whose
     # BLAS may split a product over other threads than a forked pool worker's, and a last-bit difference
-    # in the MPC's matrices grows through a closed-loop run (measured in CI: 2e-11 of a performance
-    # percentile of the MPC on a perturbed vehicle), which the report's printed digits never show
-    assert_same(on_cluster, pool_report, rtol=1e-9)
+    # in the MPC's matrices grows through a closed-loop run and OSQP's iterations to the solver's own
+    # tolerance (measured in CI: 2e-11 of a performance percentile with the newest releases, 1.7e-8 of an
+    # MPC final error with the lower bounds), which the report's printed digits never show
+    assert_same(on_cluster, pool_report, rtol=1e-6)
 
 
 def test_verify_on_two_workers_equals_verify_serial_run_by_run():
