@@ -36,14 +36,15 @@ def _small_report(**where):
                   sensors="default", **where)
 
 
-def assert_same(a, b, where="report", rtol=0.0):
+def assert_same(a, b, where="report", rtol=0.0, atol=0.0):
     """``a`` and ``b`` equal field by field: dataclasses recursively, arrays and floats exactly (NaN = NaN;
-    ``rtol`` > 0: floats to that relative tolerance, everything else exactly)."""
+    ``rtol`` > 0: floats to that relative tolerance, arrays to ``rtol`` of their largest entry, and both
+    to ``atol`` absolutely, everything else exactly)."""
     if dataclasses.is_dataclass(a) and not isinstance(a, type):
         assert type(a) is type(b), where
         for f in dataclasses.fields(a):
             if f.name not in SKIP:
-                assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}", rtol)
+                assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}", rtol, atol)
     elif isinstance(a, np.ndarray):
         assert a.shape == b.shape and a.dtype == b.dtype, where
         if a.dtype.kind in "fc":
@@ -53,19 +54,19 @@ def assert_same(a, b, where="report", rtol=0.0):
                 finite = np.isfinite(a)
                 scale = float(np.max(np.abs(a[finite]))) if finite.any() else 0.0
                 assert np.array_equal(finite, np.isfinite(b)) and np.allclose(
-                    a, b, rtol=rtol, atol=rtol * scale, equal_nan=True), where
+                    a, b, rtol=rtol, atol=max(rtol * scale, atol), equal_nan=True), where
         else:
             assert np.array_equal(a, b), where
     elif isinstance(a, (list, tuple)):
         assert type(a) is type(b) and len(a) == len(b), where
         for i, (x, y) in enumerate(zip(a, b)):
-            assert_same(x, y, f"{where}[{i}]", rtol)
+            assert_same(x, y, f"{where}[{i}]", rtol, atol)
     elif isinstance(a, dict):
         assert a.keys() == b.keys(), where
         for k in a:
-            assert_same(a[k], b[k], f"{where}[{k!r}]", rtol)
+            assert_same(a[k], b[k], f"{where}[{k!r}]", rtol, atol)
     elif isinstance(a, float):
-        assert a == b or (math.isnan(a) and math.isnan(b)) or (rtol > 0 and math.isclose(a, b, rel_tol=rtol)), \
+        assert a == b or (math.isnan(a) and math.isnan(b)) or (rtol > 0 and math.isclose(a, b, rel_tol=rtol, abs_tol=atol)), \
             f"{where}: {a!r} != {b!r}"
     else:
         assert a == b, f"{where}: {a!r} != {b!r}"
@@ -85,6 +86,12 @@ def test_assert_same_finds_a_difference():
     with pytest.raises(AssertionError):
         assert_same({"a": [x]}, {"a": [z]}, rtol=1e-12)
     assert_same({"a": [x]}, {"a": [y]}, rtol=1e-12)   # one bit passes it
+    # the absolute floor passes round-off about zero, and nothing larger
+    assert_same((1.0152e-13,), (9.9314e-14,), rtol=1e-6, atol=1e-9)
+    with pytest.raises(AssertionError):
+        assert_same((1.0152e-13,), (9.9314e-14,), rtol=1e-6)
+    with pytest.raises(AssertionError):
+        assert_same((2e-9,), (0.0,), rtol=1e-6, atol=1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -124,8 +131,11 @@ def test_the_same_report_on_a_local_dask_cluster_equals_the_pool_one(pool_report
     # BLAS may split a product over other threads than a forked pool worker's, and a last-bit difference
     # in the MPC's matrices grows through a closed-loop run and OSQP's iterations to the solver's own
     # tolerance (measured in CI: 2e-11 of a performance percentile with the newest releases, 1.7e-8 of an
-    # MPC final error with the lower bounds), which the report's printed digits never show
-    assert_same(on_cluster, pool_report, rtol=1e-6)
+    # MPC final error with the lower bounds), which the report's printed digits never show; and a value
+    # that is round-off about zero (CI: a percentile of 1.02e-13 against 9.93e-14 with the lower bounds)
+    # has no relative digits, so floats also agree to 1e-9 absolutely, in the report's units (R, degrees,
+    # beats, fractions), three orders below anything the report prints as non-zero
+    assert_same(on_cluster, pool_report, rtol=1e-6, atol=1e-9)
 
 
 def test_verify_on_two_workers_equals_verify_serial_run_by_run():
