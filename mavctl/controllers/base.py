@@ -40,6 +40,8 @@ def state_problem(x: np.ndarray, scales: np.ndarray) -> str | None:
     """Why the 12-state ``x`` [SI] is not one a controller can take — a non-finite entry, or one
     beyond :data:`STATE_LIMIT` × ``scales`` — or None."""
     x = np.asarray(x, dtype=float)
+    if (np.abs(x) <= STATE_LIMIT * scales).all():   # the common case in one comparison (NaN compares False)
+        return None
     bad = ~np.isfinite(x)
     if bad.any():
         i = int(np.argmax(bad))
@@ -48,7 +50,7 @@ def state_problem(x: np.ndarray, scales: np.ndarray) -> str | None:
     if over.any():
         i = int(np.argmax(over))
         return f"{STATES[i]} = {x[i]:.3g} is beyond {STATE_LIMIT:g} × its scale ({scales[i]:.3g})"
-    return None
+    return None  # pragma: no cover - the first comparison passes whenever neither is found
 
 
 @runtime_checkable
@@ -347,6 +349,18 @@ class Controller:
             raise ArgumentError(f"controller {self.name!r}: {what} {problem}: a controller takes finite states "
                                 f"within {STATE_LIMIT:g} × their scales")
         return v
+
+    def _checked_rows(self, what: str, rows: Any, each: str) -> np.ndarray:
+        """``rows`` (named ``what``) as an (n ≥ 1, 12) array of states, each (named ``each``)
+        :meth:`_checked` — at once when all are fine, else the one-line error of the first that is not."""
+        a = np.asarray(rows, dtype=float)
+        if a.ndim != 2 or a.shape[1] != len(STATES) or len(a) == 0:
+            raise ArgumentError(f"controller {self.name!r}: {what} must have shape (samples, {len(STATES)}), "
+                                f"got {a.shape}")
+        if not (np.abs(a) <= STATE_LIMIT * self._state_scales).all():
+            for row in a:
+                self._checked(each, row)
+        return a
 
     @property
     def reference_filter_gain(self) -> float:

@@ -11,7 +11,7 @@ import control
 import numpy as np
 import osqp
 
-from ...errors import ArgumentError, SpecFileError
+from ...errors import SpecFileError
 from ...frames import to_heading_frame
 from ...plant import Plant
 from ...signals import STATES
@@ -257,12 +257,7 @@ class MPCController(Controller):
         qp = self.qp
         N, nx = qp.horizon, qp.n_states
         r0 = np.zeros(len(STATES)) if reference is None else self._checked("reference", reference)
-        ahead = np.asarray(preview, dtype=float)
-        if ahead.ndim != 2 or ahead.shape[1] != len(STATES) or len(ahead) == 0:
-            raise ArgumentError(f"controller {self.name!r}: preview must have shape (samples, {len(STATES)}), "
-                                f"got {ahead.shape}")
-        for row in ahead:
-            self._checked("preview reference", row)
+        ahead = self._checked_rows("preview", preview, "preview reference")
         ahead = ahead[np.minimum(np.arange(N), len(ahead) - 1)]
         r = np.vstack([r0, ahead])
         x = np.asarray(x, dtype=float)
