@@ -190,8 +190,8 @@ def simulate(controller: Any, scenario: Scenario, fidelity: str = "linear", plan
         u_cmd[k] = held
         wanted = pending if options.input_delay else held
         pending = held
-        u = np.clip(wanted, lower, upper)
-        u = np.clip(u, previous - rate, previous + rate)
+        # np.clip's values, without its wrapper's overhead (a few µs a call, twice a beat)
+        u = np.minimum(np.maximum(np.minimum(np.maximum(wanted, lower), upper), previous - rate), previous + rate)
         sat[k] = bool(np.any(np.abs(u - wanted) > 1e-12 * np.maximum(1.0, np.abs(wanted))))
         u_app[k] = u
         previous = u

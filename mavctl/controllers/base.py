@@ -390,7 +390,7 @@ class Controller:
             return
         if u is not None:
             lim = self.plant.limits
-            if np.any(u > lim.upper) or np.any(u < lim.lower):
+            if ((u > lim.upper) | (u < lim.lower)).any():
                 return
         self._xi = self._xi + self.sample_time * e[_INTEGRATED_INDEX]
 
