@@ -26,16 +26,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, replace
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from . import __version__
-from .closed_loop import simulate
+from .closed_loop import Run, simulate
 from .controllers import Controller
+from .envelope_search import METHODS, Probe
+from .envelope_search import search as run_search
 from .errors import ArgumentError
 from .jobs import MAX_WORKERS, Executor, Job, JobGraph
-from .metrics import _ATTITUDE, compute_metrics, verdict
+from .metrics import _ATTITUDE, Metrics, compute_metrics, criterion_ratios, normalised_error, verdict
 from .metrics import _above
 from .plant import Plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
@@ -139,6 +141,7 @@ class _Search:
     max_speed_U: float
     templates: dict[str, Scenario]
     early_exit: bool = False
+    method: str = "guided"
 
 
 def _templates(scenarios: Sequence[Scenario] | None, families: Sequence[str]) -> dict[str, Scenario]:
@@ -220,6 +223,41 @@ class _Watched:
         return u
 
 
+def guide_ratios(metrics: Metrics, run: Run, plant: Plant) -> dict[str, float]:
+    """What the search is guided by: each criterion's value ÷ limit (:func:`mavctl.metrics.criterion_ratios`;
+    inf for divergence) [-] — with the settling criteria measured continuously: the largest normalised
+    error from the settling limit on, ÷ the settling tolerance (≤ 1 exactly when the run settled within
+    the limit; proportional to the size for a linear closed loop, where the settling time itself is a
+    step function of it).  The run's severity σ is the largest; the verdict decides pass or fail."""
+    ratios = criterion_ratios(metrics, run)
+    c, dt = run.scenario.criteria, plant.dt
+    limits = {"settle_wingbeats": c.settle_wingbeats,
+              "settle_seconds": None if c.settle_seconds is None else c.settle_seconds / dt}
+    e = None
+    for key, beats in limits.items():
+        if key not in ratios or beats is None or metrics.diverged:
+            continue
+        e = normalised_error(run, plant) if e is None else e
+        tail = e[run.scenario.onset_beat + math.floor(beats):]
+        if len(tail) and np.isfinite(tail).all():
+            ratios[key] = float(np.max(tail)) / c.settle_tolerance
+    return ratios
+
+
+def _probe(controller: Any, scenario: Scenario, fidelity: str, plant: Plant, early_exit: bool = False) -> Probe:
+    """One run of ``scenario``: its verdict, first failure and :func:`guide_ratios` (none for a run stopped early)."""
+    if early_exit:
+        try:
+            run = simulate(_Watched(controller, scenario, plant), scenario, fidelity, plant)
+        except _Failed:
+            return Probe(False)
+    else:
+        run = simulate(controller, scenario, fidelity, plant)
+    m = compute_metrics(run, plant)
+    v = verdict(m, run)
+    return Probe(v.passed, None if v.passed else _criterion(v.failures[0]), guide_ratios(m, run, plant))
+
+
 def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant,
              early_exit: bool = False) -> tuple[bool, str | None]:
     """Whether the run of ``scenario`` passes its verdict, and the first failure if not.
@@ -227,59 +265,23 @@ def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant,
     ``early_exit``: stop the run as soon as a criterion that can only get worse has failed
     (:class:`_Watched`); the verdict is then exactly the full run's, but the first failure is not
     known (None) — the full run names it."""
-    if early_exit:
-        try:
-            run = simulate(_Watched(controller, scenario, plant), scenario, fidelity, plant)
-        except _Failed:
-            return False, None
-    else:
-        run = simulate(controller, scenario, fidelity, plant)
-    v = verdict(compute_metrics(run, plant), run)
-    return v.passed, (None if v.passed else _criterion(v.failures[0]))
-
-
-def _bracket_and_bisect(passes: Callable[[float], tuple[bool, str | None]], start: float,
-                        search: _Search) -> tuple[float, float | None, str | None, int]:
-    """(largest passing size, smallest failing size, its failure, runs): bracket by doubling
-    or halving from ``start``, then bisect until failing ≤ passing × (1 + tolerance)."""
-    runs = 1
-    ok, why = passes(start)
-    lo, hi, crit = (start, None, None) if ok else (None, start, why)
-    while hi is None:
-        if lo >= search.max_speed_U:
-            return lo, None, None, runs
-        s = min(2 * lo, search.max_speed_U)
-        ok, why = passes(s)
-        runs += 1
-        lo, hi, crit = (s, None, None) if ok else (lo, s, why)
-    while lo is None:
-        s = 0.5 * hi
-        if s < search.min_speed_U:
-            return 0.0, hi, crit, runs
-        ok, why = passes(s)
-        runs += 1
-        lo, hi, crit = (s, hi, crit) if ok else (None, s, why)
-    while hi > lo * (1 + search.tolerance):
-        mid = 0.5 * (lo + hi)
-        ok, why = passes(mid)
-        runs += 1
-        lo, hi, crit = (mid, hi, crit) if ok else (lo, mid, why)
-    return lo, hi, crit, runs
+    p = _probe(controller, scenario, fidelity, plant, early_exit)
+    return p.passed, p.criterion
 
 
 def _search_point(controller: Any, plant: Plant, point: _Point, search: _Search) -> EnvelopePoint:
     template = search.templates[point.family]
-    speed, failing, crit, runs = _bracket_and_bisect(
-        lambda s: survives(controller, scenario_of(template, point, s), point.fidelity, plant,
-                           early_exit=search.early_exit),
-        min(max(template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.min_speed_U),
-            search.max_speed_U), search)
-    if failing is not None and crit is None:   # stopped early: the full run names its first failure
-        crit = survives(controller, scenario_of(template, point, failing), point.fidelity, plant)[1]
+    b = run_search(lambda s: _probe(controller, scenario_of(template, point, s), point.fidelity, plant,
+                                    early_exit=search.early_exit),
+                   template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.tolerance,
+                   search.min_speed_U, search.max_speed_U, search.method)
+    crit = b.criterion
+    if b.failing is not None and crit is None:   # stopped early: the full run names its first failure
+        crit = survives(controller, scenario_of(template, point, b.failing), point.fidelity, plant)[1]
     return EnvelopePoint(family=point.family, direction=point.direction, fidelity=point.fidelity,
-                         duration_beats=point.duration_beats, speed_U=speed,
-                         speed_m_per_s=speed * plant.vehicle.mean_flapping_speed, failing_speed_U=failing,
-                         criterion=crit, runs=runs)
+                         duration_beats=point.duration_beats, speed_U=b.speed,
+                         speed_m_per_s=b.speed * plant.vehicle.mean_flapping_speed, failing_speed_U=b.failing,
+                         criterion=crit, runs=b.runs)
 
 
 # -- workers -----------------------------------------------------------------------------
@@ -300,7 +302,7 @@ def _points(families: Sequence[str], fidelities: Sequence[str], duration: float,
     return out
 
 
-def _check(families, fidelities, tolerance, directions, workers, min_speed_U, max_speed_U) -> None:
+def _check(families, fidelities, tolerance, directions, workers, min_speed_U, max_speed_U, search="guided") -> None:
     for name, given, allowed in (("family", families, FAMILIES), ("fidelity", fidelities, FIDELITIES),
                                  ("direction", directions or (), tuple(DIRECTIONS))):
         bad = [g for g in given if g not in allowed]
@@ -314,6 +316,8 @@ def _check(families, fidelities, tolerance, directions, workers, min_speed_U, ma
         raise ArgumentError(f"envelope: need 0 < min_speed_U < max_speed_U, got {min_speed_U!r}, {max_speed_U!r}")
     if not isinstance(workers, int) or workers < 1:
         raise ArgumentError(f"envelope: workers must be a whole number >= 1, got {workers!r}")
+    if search not in METHODS:
+        raise ArgumentError(f"envelope: search {search!r} is not known (allowed: {', '.join(METHODS)})")
 
 
 @dataclass
@@ -330,25 +334,26 @@ def submit_envelope(controller: Any, graph: JobGraph, families: Sequence[str] | 
                     fidelities: Sequence[str] = ("linear",), *, tolerance: float = 0.02, plant: Plant | None = None,
                     duration_beats: float = 20.0, durations: Sequence[float] = DURATIONS,
                     directions: Sequence[str] | None = None, scenarios: Sequence[Scenario] | None = None,
-                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0, early_exit: bool = False) -> PendingEnvelope:
-    """Submit one job per envelope point (its whole bracket-and-bisect search) to ``graph``; the
+                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0, early_exit: bool = False,
+                    search: str = "guided") -> PendingEnvelope:
+    """Submit one job per envelope point (its whole search) to ``graph``; the
     arguments are :func:`envelope`'s.  On a pool or a cluster the workers rebuild the loop from its
     :class:`~mavctl.sources.LoopSource` (a controller without one is refused); in this process the
     searches run when collected (:func:`finish_envelope`)."""
     families = tuple(FAMILIES if families is None else families)
-    _check(families, tuple(fidelities), tolerance, directions, 1, min_speed_U, max_speed_U)
+    _check(families, tuple(fidelities), tolerance, directions, 1, min_speed_U, max_speed_U, search)
     plant = controller.plant if plant is None else plant
-    search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                     templates=_templates(scenarios, families), early_exit=bool(early_exit))
+    how = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
+                  templates=_templates(scenarios, families), early_exit=bool(early_exit), method=search)
     points = _points(families, tuple(fidelities), duration_beats, durations, directions)
     if graph.executor.serial:
-        jobs = [graph.here(lambda p=p: _search_point(controller, plant, p, search)) for p in points]
+        jobs = [graph.here(lambda p=p: _search_point(controller, plant, p, how)) for p in points]
     else:
         source = LoopSource.of(controller, plant)
         if source is None:
             raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
                                 "from (workers = 1 runs it here)")
-        jobs = [graph.submit(_job, (source, p, search)) for p in points]
+        jobs = [graph.submit(_job, (source, p, how)) for p in points]
     return PendingEnvelope(controller.name, plant, float(tolerance), jobs)
 
 
@@ -364,7 +369,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
              durations: Sequence[float] = DURATIONS, directions: Sequence[str] | None = None,
              scenarios: Sequence[Scenario] | None = None, min_speed_U: float = 1e-4,
              max_speed_U: float = 10.0, scheduler: str | None = None,
-             executor: Executor | None = None, early_exit: bool = False) -> Envelope:
+             executor: Executor | None = None, early_exit: bool = False, search: str = "guided") -> Envelope:
     """The largest disturbance of each family that ``controller`` survives.
 
     Parameters
@@ -386,9 +391,12 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
         :func:`survives`; the envelope is exactly the full runs' — the final failing size is re-run in
         full to name its first failure).  Off by default: on the fruit fly's LQR and MPC the gusts fail
         by settling and saturation, which it does not catch, so it saved nothing there.
+    search : how each point is searched (:data:`mavctl.envelope_search.METHODS`): ``"guided"`` (default)
+        probes where the runs' severities predict the boundary, ``"bisect"`` doubles or halves, then
+        bisects — the same verified bracket to the same tolerance (:mod:`mavctl.envelope_search`)
     """
     families = tuple(FAMILIES if families is None else families)
-    _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U)
+    _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U, search)
     one = len(_points(families, tuple(fidelities), duration_beats, durations, directions)) == 1
     ex = executor if executor is not None else Executor(workers=1 if one and scheduler is None else
                                                          min(workers, MAX_WORKERS), scheduler=scheduler, progress=False)
@@ -396,7 +404,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
         pending = submit_envelope(controller, graph, families, fidelities, tolerance=tolerance, plant=plant,
                                   duration_beats=duration_beats, durations=durations, directions=directions,
                                   scenarios=scenarios, min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                                  early_exit=early_exit)
+                                  early_exit=early_exit, search=search)
         return finish_envelope(pending)
 
 

@@ -254,54 +254,107 @@ def _above(criterion: str, value: float | None, limit: float | None, unit: str, 
                     f"{what} {shown(value)} > {criterion} {shown(limit)}")]
 
 
-def _settling_failures(m: Metrics, c: Criteria) -> list[Failure]:
+@dataclass(frozen=True)
+class _Check:
+    """One criterion of a verdict: its key, the run's value and the limit (None: not checked), the unit,
+    what the value is and how it prints.  ``missing``: the message when the value is None but the limit
+    is checked (it never settled: a failure);  ``exact``: no round-off allowance, ``message`` the text."""
+
+    criterion: str
+    value: float | None
+    limit: float | None
+    unit: str
+    what: str
+    shown: Callable[[float], str] = "{:.3g}".format
+    missing: str | None = None
+    exact: bool = False
+    message: str = ""
+
+    def failures(self) -> list[Failure]:
+        if self.limit is not None and self.value is None and self.missing is not None:
+            return [Failure(self.criterion, None, self.limit, self.unit, self.missing)]
+        if self.exact:
+            return ([Failure(self.criterion, self.value, self.limit, self.unit, self.message)]
+                    if self.value is not None and self.limit is not None and self.value > self.limit else [])
+        return _above(self.criterion, self.value, self.limit, self.unit, self.what, self.shown)
+
+    def ratio(self) -> float | None:
+        """value ÷ limit (inf: the value is missing, i.e. it never settled; None: not checked or NaN)."""
+        if self.limit is None or (self.value is None and self.missing is None):
+            return None
+        if self.value is None:
+            return math.inf
+        if math.isnan(self.value):
+            return None
+        return self.value / self.limit if self.limit != 0 else (math.inf if self.value > 0 else 0.0)
+
+
+def _settling_checks(m: Metrics, c: Criteria) -> list[_Check]:
     if c.settle_wingbeats is None and c.settle_seconds is None:
         return []
     if m.settling_beats is None:
         key, limit, unit = (("settle_wingbeats", c.settle_wingbeats, "wingbeats") if c.settle_wingbeats is not None
                             else ("settle_seconds", c.settle_seconds, "s"))
-        return [Failure(key, None, limit, unit,
-                        f"did not settle (normalised error ≤ {c.settle_tolerance:g}) within the run")]
-    return (_above("settle_wingbeats", m.settling_beats, c.settle_wingbeats, "wingbeats", "settling time",
-                   "{:.0f} wingbeats".format)
-            + _above("settle_seconds", m.settling_time, c.settle_seconds, "s", "settling time", "{:.3g} s".format))
+        return [_Check(key, None, limit, unit, "settling time",
+                       missing=f"did not settle (normalised error ≤ {c.settle_tolerance:g}) within the run")]
+    return [_Check("settle_wingbeats", m.settling_beats, c.settle_wingbeats, "wingbeats", "settling time",
+                   "{:.0f} wingbeats".format),
+            _Check("settle_seconds", m.settling_time, c.settle_seconds, "s", "settling time", "{:.3g} s".format)]
+
+
+def _checks(m: Metrics, c: Criteria) -> list[_Check]:
+    """The verdict's criteria (but divergence), in the order its failures are listed."""
+    deg = "{:.1f}°".format
+    kinds = ", ".join(f"{n} {kind}" for kind, n in m.fallbacks.items())
+    return ([_Check("attitude_limit", m.peak_attitude, c.attitude_limit, "rad", "peak attitude",
+                    lambda x: deg(math.degrees(x))),
+             _Check("overshoot_limit", m.overshoot, c.overshoot_limit, "-", "overshoot", "{:.1%}".format)]
+            + _settling_checks(m, c)
+            + ([] if m.diverged else
+               [_Check("max_final_error", m.final_error, c.max_final_error, "-", "final normalised error"),
+                _Check("max_final_position_error", m.final_position_error_R, c.max_final_position_error, "R",
+                       "final position error", "{:.3g} R".format)])
+            + [_Check("max_rms_tracking_error", m.rms_tracking_error_R, c.max_rms_tracking_error, "R",
+                      "RMS tracking error", "{:.3g} R".format),
+               _Check("max_peak_tracking_error", m.peak_tracking_error_R, c.max_peak_tracking_error, "R",
+                      "peak tracking error", "{:.3g} R".format),
+               _Check("max_peak_input", m.peak_input, c.max_peak_input, "-", "peak input ÷ limit"),
+               _Check("max_rms_input", m.rms_input, c.max_rms_input, "-", "RMS input ÷ limit"),
+               _Check("max_input_rate", m.input_rate, c.max_input_rate, "-", "input change per beat ÷ rate limit"),
+               _Check("max_saturation_fraction", m.saturation_fraction, c.max_saturation_fraction, "-",
+                      "share of beats saturated", "{:.0%}".format),
+               _Check("input_excess", m.peak_command, 1.0 + c.input_excess, "-", "commanded input ÷ limit",
+                      "{:.2f}×".format),
+               _Check("max_fallback_share", m.fallback_share, c.max_fallback_share, "-", "fallback share",
+                      exact=True, message=f"the controller fell back in {m.fallback_share:.1%} of its samples "
+                                          f"({kinds}) > max_fallback_share {c.max_fallback_share:.1%}")])
 
 
 def verdict(metrics: Metrics, run: Run) -> Verdict:
     """Pass/fail of ``metrics`` against the criteria of ``run``'s scenario: one :class:`Failure`
     per violated criterion, named by its scenario-file key, with the value and the limit."""
-    c, m = run.scenario.criteria, metrics
     fails: list[Failure] = []
-    if m.diverged:
-        why = m.divergence or "attitude passed 90° or the state became non-finite"
+    if metrics.diverged:
+        why = metrics.divergence or "attitude passed 90° or the state became non-finite"
         fails.append(Failure("diverged", None, None, "", f"diverged ({why})"))
-    deg = "{:.1f}°".format
-    fails += _above("attitude_limit", m.peak_attitude, c.attitude_limit, "rad", "peak attitude",
-                    lambda x: deg(math.degrees(x)))
-    fails += _above("overshoot_limit", m.overshoot, c.overshoot_limit, "-", "overshoot", "{:.1%}".format)
-    fails += _settling_failures(m, c)
-    if not m.diverged:
-        fails += _above("max_final_error", m.final_error, c.max_final_error, "-", "final normalised error")
-        fails += _above("max_final_position_error", m.final_position_error_R, c.max_final_position_error, "R",
-                        "final position error",
-                        "{:.3g} R".format)
-    fails += _above("max_rms_tracking_error", m.rms_tracking_error_R, c.max_rms_tracking_error, "R",
-                    "RMS tracking error", "{:.3g} R".format)
-    fails += _above("max_peak_tracking_error", m.peak_tracking_error_R, c.max_peak_tracking_error, "R",
-                    "peak tracking error", "{:.3g} R".format)
-    fails += _above("max_peak_input", m.peak_input, c.max_peak_input, "-", "peak input ÷ limit")
-    fails += _above("max_rms_input", m.rms_input, c.max_rms_input, "-", "RMS input ÷ limit")
-    fails += _above("max_input_rate", m.input_rate, c.max_input_rate, "-", "input change per beat ÷ rate limit")
-    fails += _above("max_saturation_fraction", m.saturation_fraction, c.max_saturation_fraction, "-",
-                    "share of beats saturated", "{:.0%}".format)
-    fails += _above("input_excess", m.peak_command, 1.0 + c.input_excess, "-",
-                    "commanded input ÷ limit", "{:.2f}×".format)
-    if m.fallback_share > c.max_fallback_share:
-        kinds = ", ".join(f"{n} {kind}" for kind, n in m.fallbacks.items())
-        fails.append(Failure("max_fallback_share", m.fallback_share, c.max_fallback_share, "-",
-                             f"the controller fell back in {m.fallback_share:.1%} of its samples ({kinds}) > "
-                             f"max_fallback_share {c.max_fallback_share:.1%}"))
+    for check in _checks(metrics, run.scenario.criteria):
+        fails += check.failures()
     return Verdict(passed=not fails, failures=tuple(fails))
+
+
+def criterion_ratios(metrics: Metrics, run: Run) -> dict[str, float]:
+    """Each criterion of the verdict of ``run`` that has a limit and a value: the value ÷ the limit [-]
+    (≤ 1 passes, up to the verdict's round-off allowance of 1e-9; for ``input_excess`` the peak command ÷
+    (1 + input_excess)); ``inf`` for a run that never settled (key ``settle_wingbeats`` or
+    ``settle_seconds``) and for divergence (key ``diverged``).  Keys: the scenario file's criterion keys,
+    in the verdict's order.  A guide to how far a run is from its limits; the pass/fail decision is
+    :func:`verdict`'s."""
+    out = {"diverged": math.inf} if metrics.diverged else {}
+    for check in _checks(metrics, run.scenario.criteria):
+        r = check.ratio()
+        if r is not None:
+            out[check.criterion] = r
+    return out
 
 
 def fidelity_difference(averaged: Run, resolved: Run, plant: Plant, resolved_baseline: Run | None = None) -> float:
