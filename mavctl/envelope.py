@@ -10,9 +10,12 @@ largest size (peak gust speed, wind speed, turbulence std) at which the run stil
 The scenarios are the default scenario file's (or a given list's) first ``gust``,
 ``wind_step`` and ``turbulence`` entries with their size, direction and duration replaced
 (``dataclasses.replace``), so they keep that file's criteria, start beat and run length
-(a longer gust gets a longer run, keeping the same tail after it).  The search brackets
-the envelope by doubling or halving from the template's size, then bisects until the
-failing size is within ``tolerance`` (relative) of the surviving one.  A controller that
+(a longer gust gets a longer run, keeping the same tail after it).  Each point's search
+(:mod:`mavctl.envelope_search`) starts at the template's size and ends with a surviving size
+and a failing one within ``tolerance`` (relative) of it; by default it probes where the runs'
+ratios of value ÷ limit (:func:`mavctl.envelope_probe.guide_ratios`) predict the boundary —
+usually 3 runs a point — and falls back to doubling, halving and bisection steps where they do
+not (``search="bisect"``: those steps alone, 8–11 runs a point).  A controller that
 fails at the smallest size tried (``min_speed_U``) has envelope 0; one that survives the
 largest (``max_speed_U``) is reported at that size with no failing criterion.
 
@@ -28,17 +31,13 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Sequence
 
-import numpy as np
-
 from . import __version__
-from .closed_loop import Run, simulate
 from .controllers import Controller
-from .envelope_search import METHODS, Probe
+from .envelope_probe import guide_ratios, probe, survives
+from .envelope_search import METHODS
 from .envelope_search import search as run_search
 from .errors import ArgumentError
 from .jobs import MAX_WORKERS, Executor, Job, JobGraph
-from .metrics import _ATTITUDE, Metrics, compute_metrics, criterion_ratios, normalised_error, verdict
-from .metrics import _above
 from .plant import Plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
 from .scenarios import load_scenarios
@@ -46,7 +45,7 @@ from .signals import FIDELITIES
 from .sources import LoopSource
 
 __all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "envelope", "envelope_scenario",
-           "finish_envelope", "format_envelope", "submit_envelope", "survives"]
+           "finish_envelope", "format_envelope", "guide_ratios", "submit_envelope", "survives"]
 
 #: the disturbance families, in report order
 FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
@@ -134,7 +133,8 @@ class _Point:
 
 @dataclass(frozen=True)
 class _Search:
-    """How to search: tolerance and size limits [U], the template scenarios by family."""
+    """How to search: tolerance and size limits [U], the template scenarios by family, early exit, the
+    method (:data:`mavctl.envelope_search.METHODS`)."""
 
     tolerance: float
     min_speed_U: float
@@ -177,101 +177,9 @@ def envelope_scenario(point: EnvelopePoint, size_U: float, scenarios: Sequence[S
     return scenario_of(_templates(scenarios, (point.family,))[point.family], point, size_U)
 
 
-def _criterion(failure: Any) -> str:
-    """The name of a verdict failure (a structured record's ``criterion``, else its text)."""
-    return str(getattr(failure, "criterion", failure))
-
-
-def exceeds(value: float, limit: float) -> bool:
-    """``value`` fails the verdict's limit ``limit`` (beyond its round-off allowance)."""
-    return bool(_above("", value, limit, "", ""))
-
-
-class _Failed(Exception):
-    """A run stopped early: a criterion that can only get worse has already failed."""
-
-
-class _Watched:
-    """``law`` stopping its run (raising :class:`_Failed`) as soon as one of the verdict's criteria that
-    can only get worse has failed: the attitude of a sampled state past ``attitude_limit`` (the peak
-    attitude is at least that), or a command past ``1 + input_excess`` of its limit (the peak command is
-    at least that) — with the verdict's own round-off allowance.  A diverging run already stops in
-    :func:`mavctl.closed_loop.simulate`."""
-
-    def __init__(self, law: Any, scenario: Scenario, plant: Plant):
-        self._law = law
-        c = scenario.criteria
-        self._attitude = c.attitude_limit
-        self._command = None if c.input_excess is None else 1.0 + c.input_excess
-        self._limit = np.maximum(np.abs(plant.limits.lower), np.abs(plant.limits.upper))
-
-    def __getattr__(self, name: str) -> Any:
-        if name.startswith("_"):
-            raise AttributeError(name)
-        return getattr(self._law, name)
-
-    def reset(self) -> None:
-        self._law.reset()
-
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        if self._attitude is not None and exceeds(float(np.max(np.abs(x[_ATTITUDE]))), self._attitude):
-            raise _Failed
-        u = self._law.step(x, reference)
-        if self._command is not None and exceeds(float(np.max(np.abs(np.asarray(u, dtype=float)) / self._limit)),
-                                                 self._command):
-            raise _Failed
-        return u
-
-
-def guide_ratios(metrics: Metrics, run: Run, plant: Plant) -> dict[str, float]:
-    """What the search is guided by: each criterion's value ÷ limit (:func:`mavctl.metrics.criterion_ratios`;
-    inf for divergence) [-] — with the settling criteria measured continuously: the largest normalised
-    error from the settling limit on, ÷ the settling tolerance (≤ 1 exactly when the run settled within
-    the limit; proportional to the size for a linear closed loop, where the settling time itself is a
-    step function of it).  The run's severity σ is the largest; the verdict decides pass or fail."""
-    ratios = criterion_ratios(metrics, run)
-    c, dt = run.scenario.criteria, plant.dt
-    limits = {"settle_wingbeats": c.settle_wingbeats,
-              "settle_seconds": None if c.settle_seconds is None else c.settle_seconds / dt}
-    e = None
-    for key, beats in limits.items():
-        if key not in ratios or beats is None or metrics.diverged:
-            continue
-        e = normalised_error(run, plant) if e is None else e
-        tail = e[run.scenario.onset_beat + math.floor(beats):]
-        if len(tail) and np.isfinite(tail).all():
-            ratios[key] = float(np.max(tail)) / c.settle_tolerance
-    return ratios
-
-
-def _probe(controller: Any, scenario: Scenario, fidelity: str, plant: Plant, early_exit: bool = False) -> Probe:
-    """One run of ``scenario``: its verdict, first failure and :func:`guide_ratios` (none for a run stopped early)."""
-    if early_exit:
-        try:
-            run = simulate(_Watched(controller, scenario, plant), scenario, fidelity, plant)
-        except _Failed:
-            return Probe(False)
-    else:
-        run = simulate(controller, scenario, fidelity, plant)
-    m = compute_metrics(run, plant)
-    v = verdict(m, run)
-    return Probe(v.passed, None if v.passed else _criterion(v.failures[0]), guide_ratios(m, run, plant))
-
-
-def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant,
-             early_exit: bool = False) -> tuple[bool, str | None]:
-    """Whether the run of ``scenario`` passes its verdict, and the first failure if not.
-
-    ``early_exit``: stop the run as soon as a criterion that can only get worse has failed
-    (:class:`_Watched`); the verdict is then exactly the full run's, but the first failure is not
-    known (None) — the full run names it."""
-    p = _probe(controller, scenario, fidelity, plant, early_exit)
-    return p.passed, p.criterion
-
-
 def _search_point(controller: Any, plant: Plant, point: _Point, search: _Search) -> EnvelopePoint:
     template = search.templates[point.family]
-    b = run_search(lambda s: _probe(controller, scenario_of(template, point, s), point.fidelity, plant,
+    b = run_search(lambda s: probe(controller, scenario_of(template, point, s), point.fidelity, plant,
                                     early_exit=search.early_exit),
                    template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.tolerance,
                    search.min_speed_U, search.max_speed_U, search.method)
