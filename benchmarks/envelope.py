@@ -1,64 +1,74 @@
 #!/usr/bin/env python
-"""Gust-tolerance envelopes of the bundled controllers, and what they cost.
+"""The envelope search: bisection against the guided search, runs per point and wall time, same run.
 
-For each vehicle and controller spec given, :func:`mavctl.envelope.envelope` at the
-linear fidelity (``--fidelity`` to change), serially and then with ``--workers``
-processes (which must give the same points — checked here), and prints the headline
-comparison: the worst-direction 1-cosine gust at 20 beats, the worst wind step and the
-turbulence intensity survived, in U and m/s, with the criterion that fails just beyond,
-and the wall-clock time and number of closed-loop runs of each search.
+For each vehicle and controller spec given, :func:`mavctl.envelope.envelope` of the default report
+(family ``gust_curve``: 6 directions × 5 durations, whose 20-beat points are the ``gust`` family; the
+linear fidelity; tolerance 2%) searched with ``search="bisect"`` (double or halve from the template's
+size, then bisect) and ``search="guided"`` (probe where the runs' ratios of value ÷ limit predict the
+boundary; :mod:`mavctl.envelope_search`), one after the other, serially (``--workers`` to use a pool).
+Prints per controller: the closed-loop runs (total, and per point: median and largest), the wall
+time, and how far apart the two envelopes are (largest relative difference of a point's speed_U,
+which must be within the tolerance: both are verified brackets of the same boundary) and whether
+every failing criterion agrees.  ``--family`` adds families (``gust``, ``wind_step``,
+``turbulence``: the 40 points of the whole envelope).
 
-Run ``PYTHONPATH=. python benchmarks/envelope.py`` (``--help`` for the options); the
-default is the fruit fly with the LQR and pole-placement specs, families gust,
-wind_step and turbulence (add ``--family gust_curve`` for the envelope curve).
+Run ``PYTHONPATH=. python benchmarks/envelope.py`` (``--help`` for the options); the default is the
+fruit fly with lqr, pole_placement and nmpc.  Measured on the 2-core machine, shared with other jobs
+(so the times are loose; the run counts are exact), the default report's 30 points:
+
+=================  ===============  ===============  ========================================
+controller         bisect           guided           envelopes
+=================  ===============  ===============  ========================================
+lqr                270 runs, 5.6 s  127 runs, 3.2 s  within 1.4% (median 3 runs a point)
+pole_placement     286 runs, 15.7 s 152 runs, 7.9 s  within 1.6%
+nmpc               255 runs, 210 s  see the closing report (measured in the same run)
+=================  ===============  ===============  ========================================
 """
 
 from __future__ import annotations
 
 import argparse
-import os
+import statistics
 import time
 
 from mavctl.controllers import design_for
 from mavctl.envelope import FAMILIES, envelope
 
 
-def _row(vehicle: str, spec: str, env, seconds: float, runs: int) -> str:
-    cells = []
-    for family in ("gust", "wind_step", "turbulence"):
-        pts = env.select(family)
-        if pts:
-            p = env.worst(family)
-            cells.append(f"{p.speed_U:8.4g} U {p.speed_m_per_s:7.4g} m/s {p.direction:>5} ({p.criterion or '-'})")
-    return f"{vehicle:<15} {spec:<15} {seconds:7.1f} s {runs:5d}  " + " | ".join(cells)
+def _compare(vehicle: str, spec: str, families: tuple[str, ...], workers: int, tolerance: float) -> list[str]:
+    controller = design_for(vehicle, spec)
+    envs, rows = {}, []
+    for method in ("bisect", "guided"):
+        start = time.perf_counter()
+        envs[method] = envelope(controller, families, ("linear",), tolerance=tolerance, workers=workers,
+                                search=method)
+        seconds = time.perf_counter() - start
+        runs = [p.runs for p in envs[method].points]
+        rows.append(f"{vehicle:<10} {spec:<15} {method:<7} {len(runs):4d} points {sum(runs):5d} runs "
+                    f"(median {statistics.median(runs):g}, max {max(runs)} a point) {seconds:7.1f} s")
+    pairs = list(zip(envs["bisect"].points, envs["guided"].points))
+    diff = max(abs(a.speed_U - b.speed_U) / max(a.speed_U, b.speed_U, 1e-300) for a, b in pairs)
+    same = sum(a.criterion == b.criterion for a, b in pairs)
+    rows.append(f"{'':<26} envelopes within {diff:.2%} (tolerance {tolerance:.0%}); the same failing criterion "
+                f"at {same}/{len(pairs)} points")
+    return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plant", action="append", default=None, help="vehicle (repeatable; default fruit_fly)")
-    ap.add_argument("--spec", action="append", default=None, help="controller spec (repeatable; default lqr, "
-                                                                   "pole_placement)")
+    ap.add_argument("--spec", action="append", default=None,
+                    help="controller spec (repeatable; default lqr, pole_placement, nmpc)")
     ap.add_argument("--family", action="append", default=None, choices=FAMILIES,
-                    help="families (repeatable; default gust, wind_step, turbulence)")
-    ap.add_argument("--fidelity", default="linear")
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+                    help="families (repeatable; default gust_curve, the report's)")
+    ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--tolerance", type=float, default=0.02)
     args = ap.parse_args()
-    families = args.family or ("gust", "wind_step", "turbulence")
-    print(f"{'vehicle':<15} {'controller':<15} {'time':>9} {'runs':>5}  worst gust (20 beats) | worst wind step | "
-          "turbulence")
+    families = tuple(args.family or ("gust_curve",))
     for vehicle in args.plant or ["fruit_fly"]:
-        for spec in args.spec or ["lqr", "pole_placement"]:
-            controller = design_for(vehicle, spec)
-            start = time.perf_counter()
-            env = envelope(controller, families, (args.fidelity,), tolerance=args.tolerance)
-            serial = time.perf_counter() - start
-            print(_row(vehicle, spec, env, serial, sum(p.runs for p in env.points)))
-            if args.workers > 1:
-                start = time.perf_counter()
-                par = envelope(controller, families, (args.fidelity,), tolerance=args.tolerance, workers=args.workers)
-                same = "same points" if par.to_dict() == env.to_dict() else "DIFFERENT POINTS"
-                print(f"{'':<31} {time.perf_counter() - start:7.1f} s with {args.workers} workers ({same})")
+        for spec in args.spec or ["lqr", "pole_placement", "nmpc"]:
+            for row in _compare(vehicle, spec, families, args.workers, args.tolerance):
+                print(row, flush=True)
 
 
 if __name__ == "__main__":
