@@ -13,16 +13,20 @@ every failing criterion agrees.  ``--family`` adds families (``gust``, ``wind_st
 ``turbulence``: the 40 points of the whole envelope).
 
 Run ``PYTHONPATH=. python benchmarks/envelope.py`` (``--help`` for the options); the default is the
-fruit fly with lqr, pole_placement and nmpc.  Measured on the 2-core machine, shared with other jobs
-(so the times are loose; the run counts are exact), the default report's 30 points:
+fruit fly with lqr, pole_placement and nmpc.  Measured on the 2-core machine, shared with other
+jobs (load ~4.5: the times are loose; the run counts are exact), the default report's 30 points,
+serially, bisection and guided in the same run:
 
-=================  ===============  ===============  ========================================
-controller         bisect           guided           envelopes
-=================  ===============  ===============  ========================================
-lqr                270 runs, 5.6 s  127 runs, 3.2 s  within 1.4% (median 3 runs a point)
-pole_placement     286 runs, 15.7 s 152 runs, 7.9 s  within 1.6%
-nmpc               255 runs, 210 s  see the closing report (measured in the same run)
-=================  ===============  ===============  ========================================
+==============  ================================  ================================  =====================
+controller      bisect                            guided                            envelopes
+==============  ================================  ================================  =====================
+lqr             270 runs (median 9, max 11), 7.1 s  122 runs (median 3, max 6), 2.9 s  within 1.40%, 30/30
+pole_placement  286 runs (median 10, max 11), 10.0 s 152 runs (median 5, max 9), 9.0 s within 1.73%, 30/30
+nmpc            255 runs (median 8, max 10), 153 s  126 runs (median 3, max 6), 45 s   within 1.84%, 30/30
+==============  ================================  ================================  =====================
+
+("30/30": the same failing criterion at every point.)  The NMPC's time falls more than its runs:
+bisection's doubling probes large gusts, where the NMPC's bounds are active and its steps slowest.
 """
 
 from __future__ import annotations

@@ -296,9 +296,12 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     scenarios : the templates (default: the shipped scenario file)
     min_speed_U, max_speed_U : the search's smallest and largest size [U]
     early_exit : stop each run as soon as a criterion that can only get worse has failed (see
-        :func:`survives`; the envelope is exactly the full runs' — the final failing size is re-run in
+        :func:`survives`; each verdict is exactly the full run's — the final failing size is re-run in
         full to name its first failure).  Off by default: on the fruit fly's LQR and MPC the gusts fail
-        by settling and saturation, which it does not catch, so it saved nothing there.
+        by settling and saturation, which it does not catch, so it saved nothing there; and a stopped
+        run has no ratios to guide the search, so the guided search then takes bisection steps (with
+        ``search="bisect"`` the envelope is exactly the full runs'; guided, the same boundary to the
+        tolerance, in more runs: e.g. 7–8 runs a point against 3 without early exit).
     search : how each point is searched (:data:`mavctl.envelope_search.METHODS`): ``"guided"`` (default)
         probes where the runs' severities predict the boundary, ``"bisect"`` doubles or halves, then
         bisects — the same verified bracket to the same tolerance (:mod:`mavctl.envelope_search`)

@@ -154,17 +154,16 @@ def test_a_bracket_that_is_not_verified_is_caught(bad, problem, monkeypatch):
     assert bracket_problem(Bracket(1.0, 1.01, "peak", 2, (1.0, 1.01)), TOL, SMALLEST, LARGEST) is None
 
 
-def test_an_unknown_method_is_refused():
-    c = design_for("fruit_fly", "lqr")
-    with pytest.raises(ArgumentError, match="search 'newton' is not known"):
-        envelope(c, ("gust",), search="newton")
-
-
 # -- the ratios ----------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
 def lqr():
     return design_for("fruit_fly", "lqr")
+
+
+def test_an_unknown_method_is_refused(lqr):
+    with pytest.raises(ArgumentError, match="search 'newton' is not known"):
+        envelope(lqr, ("gust",), search="newton")
 
 
 def _gust(lqr, size_U, **criteria):
@@ -218,8 +217,7 @@ def test_the_settling_guide_is_continuous_and_proportional_on_a_linear_loop(lqr)
 _POINTS = dict(families=("gust_curve",), directions=("+x", "+z"), durations=(10.0, 50.0))
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("spec", ["lqr", "pole_placement", "nmpc"])
+@pytest.mark.parametrize("spec", ["lqr", "pole_placement", pytest.param("nmpc", marks=pytest.mark.slow)])
 def test_on_real_controllers_the_same_envelope_in_fewer_runs(spec):
     """Guided and bisection on the fruit fly: each point within the tolerance of the other, each a verified
     bracket (passes at speed_U, fails at failing_speed_U with the criterion named), fewer runs in total."""
@@ -233,3 +231,9 @@ def test_on_real_controllers_the_same_envelope_in_fewer_runs(spec):
         assert survives(c, envelope_scenario(g, g.speed_U), "linear", c.plant) == (True, None)
         assert survives(c, envelope_scenario(g, g.failing_speed_U), "linear", c.plant) == (False, g.criterion)
     assert sum(p.runs for p in guided.points) < sum(p.runs for p in bisect.points)
+
+
+def test_the_severity_is_the_largest_ratio():
+    assert Probe(False, "peak", {"peak": 1.5, "settle": 0.2, "diverged": math.inf}).severity == math.inf
+    assert Probe(True, None, {"peak": 0.5, "settle": 0.7}).severity == 0.7
+    assert Probe(True).severity is None and Probe(True, None, {}).severity == 0.0
