@@ -10,9 +10,12 @@ largest size (peak gust speed, wind speed, turbulence std) at which the run stil
 The scenarios are the default scenario file's (or a given list's) first ``gust``,
 ``wind_step`` and ``turbulence`` entries with their size, direction and duration replaced
 (``dataclasses.replace``), so they keep that file's criteria, start beat and run length
-(a longer gust gets a longer run, keeping the same tail after it).  The search brackets
-the envelope by doubling or halving from the template's size, then bisects until the
-failing size is within ``tolerance`` (relative) of the surviving one.  A controller that
+(a longer gust gets a longer run, keeping the same tail after it).  Each point's search
+(:mod:`mavctl.envelope_search`) starts at the template's size and ends with a surviving size
+and a failing one within ``tolerance`` (relative) of it; by default it probes where the runs'
+ratios of value ÷ limit (:func:`mavctl.envelope_probe.guide_ratios`) predict the boundary —
+usually 3 runs a point — and falls back to doubling, halving and bisection steps where they do
+not (``search="bisect"``: those steps alone, 8–11 runs a point).  A controller that
 fails at the smallest size tried (``min_speed_U``) has envelope 0; one that survives the
 largest (``max_speed_U``) is reported at that size with no failing criterion.
 
@@ -26,17 +29,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, replace
-from typing import Any, Callable, Sequence
-
-import numpy as np
+from typing import Any, Sequence
 
 from . import __version__
-from .closed_loop import simulate
 from .controllers import Controller
+from .envelope_probe import guide_ratios, probe, survives
+from .envelope_search import METHODS
+from .envelope_search import search as run_search
 from .errors import ArgumentError
 from .jobs import MAX_WORKERS, Executor, Job, JobGraph
-from .metrics import _ATTITUDE, compute_metrics, verdict
-from .metrics import _above
 from .plant import Plant
 from .scenario_kinds import GustScenario, Scaled, Scenario, TurbulenceScenario, WindStepScenario
 from .scenarios import load_scenarios
@@ -44,7 +45,7 @@ from .signals import FIDELITIES
 from .sources import LoopSource
 
 __all__ = ["DIRECTIONS", "DURATIONS", "FAMILIES", "Envelope", "EnvelopePoint", "envelope", "envelope_scenario",
-           "finish_envelope", "format_envelope", "submit_envelope", "survives"]
+           "finish_envelope", "format_envelope", "guide_ratios", "submit_envelope", "survives"]
 
 #: the disturbance families, in report order
 FAMILIES: tuple[str, ...] = ("gust", "gust_curve", "wind_step", "turbulence")
@@ -132,13 +133,15 @@ class _Point:
 
 @dataclass(frozen=True)
 class _Search:
-    """How to search: tolerance and size limits [U], the template scenarios by family."""
+    """How to search: tolerance and size limits [U], the template scenarios by family, early exit, the
+    method (:data:`mavctl.envelope_search.METHODS`)."""
 
     tolerance: float
     min_speed_U: float
     max_speed_U: float
     templates: dict[str, Scenario]
     early_exit: bool = False
+    method: str = "guided"
 
 
 def _templates(scenarios: Sequence[Scenario] | None, families: Sequence[str]) -> dict[str, Scenario]:
@@ -174,112 +177,19 @@ def envelope_scenario(point: EnvelopePoint, size_U: float, scenarios: Sequence[S
     return scenario_of(_templates(scenarios, (point.family,))[point.family], point, size_U)
 
 
-def _criterion(failure: Any) -> str:
-    """The name of a verdict failure (a structured record's ``criterion``, else its text)."""
-    return str(getattr(failure, "criterion", failure))
-
-
-def exceeds(value: float, limit: float) -> bool:
-    """``value`` fails the verdict's limit ``limit`` (beyond its round-off allowance)."""
-    return bool(_above("", value, limit, "", ""))
-
-
-class _Failed(Exception):
-    """A run stopped early: a criterion that can only get worse has already failed."""
-
-
-class _Watched:
-    """``law`` stopping its run (raising :class:`_Failed`) as soon as one of the verdict's criteria that
-    can only get worse has failed: the attitude of a sampled state past ``attitude_limit`` (the peak
-    attitude is at least that), or a command past ``1 + input_excess`` of its limit (the peak command is
-    at least that) — with the verdict's own round-off allowance.  A diverging run already stops in
-    :func:`mavctl.closed_loop.simulate`."""
-
-    def __init__(self, law: Any, scenario: Scenario, plant: Plant):
-        self._law = law
-        c = scenario.criteria
-        self._attitude = c.attitude_limit
-        self._command = None if c.input_excess is None else 1.0 + c.input_excess
-        self._limit = np.maximum(np.abs(plant.limits.lower), np.abs(plant.limits.upper))
-
-    def __getattr__(self, name: str) -> Any:
-        if name.startswith("_"):
-            raise AttributeError(name)
-        return getattr(self._law, name)
-
-    def reset(self) -> None:
-        self._law.reset()
-
-    def step(self, x: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        if self._attitude is not None and exceeds(float(np.max(np.abs(x[_ATTITUDE]))), self._attitude):
-            raise _Failed
-        u = self._law.step(x, reference)
-        if self._command is not None and exceeds(float(np.max(np.abs(np.asarray(u, dtype=float)) / self._limit)),
-                                                 self._command):
-            raise _Failed
-        return u
-
-
-def survives(controller: Any, scenario: Scenario, fidelity: str, plant: Plant,
-             early_exit: bool = False) -> tuple[bool, str | None]:
-    """Whether the run of ``scenario`` passes its verdict, and the first failure if not.
-
-    ``early_exit``: stop the run as soon as a criterion that can only get worse has failed
-    (:class:`_Watched`); the verdict is then exactly the full run's, but the first failure is not
-    known (None) — the full run names it."""
-    if early_exit:
-        try:
-            run = simulate(_Watched(controller, scenario, plant), scenario, fidelity, plant)
-        except _Failed:
-            return False, None
-    else:
-        run = simulate(controller, scenario, fidelity, plant)
-    v = verdict(compute_metrics(run, plant), run)
-    return v.passed, (None if v.passed else _criterion(v.failures[0]))
-
-
-def _bracket_and_bisect(passes: Callable[[float], tuple[bool, str | None]], start: float,
-                        search: _Search) -> tuple[float, float | None, str | None, int]:
-    """(largest passing size, smallest failing size, its failure, runs): bracket by doubling
-    or halving from ``start``, then bisect until failing ≤ passing × (1 + tolerance)."""
-    runs = 1
-    ok, why = passes(start)
-    lo, hi, crit = (start, None, None) if ok else (None, start, why)
-    while hi is None:
-        if lo >= search.max_speed_U:
-            return lo, None, None, runs
-        s = min(2 * lo, search.max_speed_U)
-        ok, why = passes(s)
-        runs += 1
-        lo, hi, crit = (s, None, None) if ok else (lo, s, why)
-    while lo is None:
-        s = 0.5 * hi
-        if s < search.min_speed_U:
-            return 0.0, hi, crit, runs
-        ok, why = passes(s)
-        runs += 1
-        lo, hi, crit = (s, hi, crit) if ok else (None, s, why)
-    while hi > lo * (1 + search.tolerance):
-        mid = 0.5 * (lo + hi)
-        ok, why = passes(mid)
-        runs += 1
-        lo, hi, crit = (mid, hi, crit) if ok else (lo, mid, why)
-    return lo, hi, crit, runs
-
-
 def _search_point(controller: Any, plant: Plant, point: _Point, search: _Search) -> EnvelopePoint:
     template = search.templates[point.family]
-    speed, failing, crit, runs = _bracket_and_bisect(
-        lambda s: survives(controller, scenario_of(template, point, s), point.fidelity, plant,
-                           early_exit=search.early_exit),
-        min(max(template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.min_speed_U),
-            search.max_speed_U), search)
-    if failing is not None and crit is None:   # stopped early: the full run names its first failure
-        crit = survives(controller, scenario_of(template, point, failing), point.fidelity, plant)[1]
+    b = run_search(lambda s: probe(controller, scenario_of(template, point, s), point.fidelity, plant,
+                                    early_exit=search.early_exit),
+                   template.speed.si(plant.vehicle) / plant.vehicle.mean_flapping_speed, search.tolerance,
+                   search.min_speed_U, search.max_speed_U, search.method)
+    crit = b.criterion
+    if b.failing is not None and crit is None:   # stopped early: the full run names its first failure
+        crit = survives(controller, scenario_of(template, point, b.failing), point.fidelity, plant)[1]
     return EnvelopePoint(family=point.family, direction=point.direction, fidelity=point.fidelity,
-                         duration_beats=point.duration_beats, speed_U=speed,
-                         speed_m_per_s=speed * plant.vehicle.mean_flapping_speed, failing_speed_U=failing,
-                         criterion=crit, runs=runs)
+                         duration_beats=point.duration_beats, speed_U=b.speed,
+                         speed_m_per_s=b.speed * plant.vehicle.mean_flapping_speed, failing_speed_U=b.failing,
+                         criterion=crit, runs=b.runs)
 
 
 # -- workers -----------------------------------------------------------------------------
@@ -300,7 +210,7 @@ def _points(families: Sequence[str], fidelities: Sequence[str], duration: float,
     return out
 
 
-def _check(families, fidelities, tolerance, directions, workers, min_speed_U, max_speed_U) -> None:
+def _check(families, fidelities, tolerance, directions, workers, min_speed_U, max_speed_U, search="guided") -> None:
     for name, given, allowed in (("family", families, FAMILIES), ("fidelity", fidelities, FIDELITIES),
                                  ("direction", directions or (), tuple(DIRECTIONS))):
         bad = [g for g in given if g not in allowed]
@@ -314,6 +224,8 @@ def _check(families, fidelities, tolerance, directions, workers, min_speed_U, ma
         raise ArgumentError(f"envelope: need 0 < min_speed_U < max_speed_U, got {min_speed_U!r}, {max_speed_U!r}")
     if not isinstance(workers, int) or workers < 1:
         raise ArgumentError(f"envelope: workers must be a whole number >= 1, got {workers!r}")
+    if search not in METHODS:
+        raise ArgumentError(f"envelope: search {search!r} is not known (allowed: {', '.join(METHODS)})")
 
 
 @dataclass
@@ -330,25 +242,26 @@ def submit_envelope(controller: Any, graph: JobGraph, families: Sequence[str] | 
                     fidelities: Sequence[str] = ("linear",), *, tolerance: float = 0.02, plant: Plant | None = None,
                     duration_beats: float = 20.0, durations: Sequence[float] = DURATIONS,
                     directions: Sequence[str] | None = None, scenarios: Sequence[Scenario] | None = None,
-                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0, early_exit: bool = False) -> PendingEnvelope:
-    """Submit one job per envelope point (its whole bracket-and-bisect search) to ``graph``; the
+                    min_speed_U: float = 1e-4, max_speed_U: float = 10.0, early_exit: bool = False,
+                    search: str = "guided") -> PendingEnvelope:
+    """Submit one job per envelope point (its whole search) to ``graph``; the
     arguments are :func:`envelope`'s.  On a pool or a cluster the workers rebuild the loop from its
     :class:`~mavctl.sources.LoopSource` (a controller without one is refused); in this process the
     searches run when collected (:func:`finish_envelope`)."""
     families = tuple(FAMILIES if families is None else families)
-    _check(families, tuple(fidelities), tolerance, directions, 1, min_speed_U, max_speed_U)
+    _check(families, tuple(fidelities), tolerance, directions, 1, min_speed_U, max_speed_U, search)
     plant = controller.plant if plant is None else plant
-    search = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                     templates=_templates(scenarios, families), early_exit=bool(early_exit))
+    how = _Search(tolerance=float(tolerance), min_speed_U=min_speed_U, max_speed_U=max_speed_U,
+                  templates=_templates(scenarios, families), early_exit=bool(early_exit), method=search)
     points = _points(families, tuple(fidelities), duration_beats, durations, directions)
     if graph.executor.serial:
-        jobs = [graph.here(lambda p=p: _search_point(controller, plant, p, search)) for p in points]
+        jobs = [graph.here(lambda p=p: _search_point(controller, plant, p, how)) for p in points]
     else:
         source = LoopSource.of(controller, plant)
         if source is None:
             raise ArgumentError(f"envelope: controller {controller.name!r} has no spec for the workers to rebuild it "
                                 "from (workers = 1 runs it here)")
-        jobs = [graph.submit(_job, (source, p, search)) for p in points]
+        jobs = [graph.submit(_job, (source, p, how)) for p in points]
     return PendingEnvelope(controller.name, plant, float(tolerance), jobs)
 
 
@@ -364,7 +277,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
              durations: Sequence[float] = DURATIONS, directions: Sequence[str] | None = None,
              scenarios: Sequence[Scenario] | None = None, min_speed_U: float = 1e-4,
              max_speed_U: float = 10.0, scheduler: str | None = None,
-             executor: Executor | None = None, early_exit: bool = False) -> Envelope:
+             executor: Executor | None = None, early_exit: bool = False, search: str = "guided") -> Envelope:
     """The largest disturbance of each family that ``controller`` survives.
 
     Parameters
@@ -383,12 +296,18 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
     scenarios : the templates (default: the shipped scenario file)
     min_speed_U, max_speed_U : the search's smallest and largest size [U]
     early_exit : stop each run as soon as a criterion that can only get worse has failed (see
-        :func:`survives`; the envelope is exactly the full runs' — the final failing size is re-run in
+        :func:`survives`; each verdict is exactly the full run's — the final failing size is re-run in
         full to name its first failure).  Off by default: on the fruit fly's LQR and MPC the gusts fail
-        by settling and saturation, which it does not catch, so it saved nothing there.
+        by settling and saturation, which it does not catch, so it saved nothing there; and a stopped
+        run has no ratios to guide the search, so the guided search then takes bisection steps (with
+        ``search="bisect"`` the envelope is exactly the full runs'; guided, the same boundary to the
+        tolerance, in more runs: e.g. 7–8 runs a point against 3 without early exit).
+    search : how each point is searched (:data:`mavctl.envelope_search.METHODS`): ``"guided"`` (default)
+        probes where the runs' severities predict the boundary, ``"bisect"`` doubles or halves, then
+        bisects — the same verified bracket to the same tolerance (:mod:`mavctl.envelope_search`)
     """
     families = tuple(FAMILIES if families is None else families)
-    _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U)
+    _check(families, tuple(fidelities), tolerance, directions, workers, min_speed_U, max_speed_U, search)
     one = len(_points(families, tuple(fidelities), duration_beats, durations, directions)) == 1
     ex = executor if executor is not None else Executor(workers=1 if one and scheduler is None else
                                                          min(workers, MAX_WORKERS), scheduler=scheduler, progress=False)
@@ -396,7 +315,7 @@ def envelope(controller: Controller, families: Sequence[str] | None = None, fide
         pending = submit_envelope(controller, graph, families, fidelities, tolerance=tolerance, plant=plant,
                                   duration_beats=duration_beats, durations=durations, directions=directions,
                                   scenarios=scenarios, min_speed_U=min_speed_U, max_speed_U=max_speed_U,
-                                  early_exit=early_exit)
+                                  early_exit=early_exit, search=search)
         return finish_envelope(pending)
 
 
