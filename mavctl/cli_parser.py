@@ -221,7 +221,7 @@ def _add_report(sub) -> None:
 
 def _add_envelope(sub) -> None:
     p = sub.add_parser("envelope", help="gust-tolerance envelope: the largest gust, wind step and turbulence survived",
-                       description="Design the controller and find, by bracketing and bisection, the largest "
+                       description="Design the controller and find, by a guided search to a verified bracket, the largest "
                                    "1-cosine gust (±x, ±y, ±z, at 20 wingbeats and across 5–100 wingbeats), steady "
                                    "wind step per axis and turbulence intensity it survives (the scenario's verdict "
                                    "passes), in U and m/s, with the criterion that fails just beyond. Exit status 0, "
@@ -236,7 +236,7 @@ def _add_envelope(sub) -> None:
                    help="scenario TOML file whose first gust, wind_step and turbulence entries are the templates "
                         "(default: the scenarios shipped with mavctl)")
     p.add_argument("--tolerance", type=real(1e-4, 1.0), default=0.02,
-                   help="relative width of the final bisection bracket (default 0.02)")
+                   help="relative width of the final bracket (default 0.02)")
     _executor_arguments(p, 1, "the envelope's searches", "1: in this process")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=commands.cmd_envelope)

@@ -2,7 +2,7 @@
 
 A report, ``verify``, the gust-tolerance envelope and the Monte Carlo campaigns are sets of
 independent jobs (vehicle × controller × scenario × fidelity runs, Monte Carlo samples,
-envelope bisections).  Each job is a module-level function and a small picklable argument
+envelope searches).  Each job is a module-level function and a small picklable argument
 (vehicle, spec, scenario, fidelity: never a CasADi object); a worker rebuilds the plants and
 controllers it needs from those and keeps them (:func:`worker_cache`), so a worker designs a
 controller once however many of its jobs use it.

@@ -204,7 +204,7 @@ def comparison_page(plt, d: ReportData):
     notes = {c.envelope_note for c in d.controllers if c.envelope_note}
     fig = page(plt, "Comparison of the controllers",
                f"{d.vehicle.label or d.vehicle.name}; envelope: the largest peak of a 1-cosine gust whose run still "
-               "passes its scenario's criteria (bisection to 2%); " + "; ".join(sorted(notes)))
+               "passes its scenario's criteria (a bracket verified to 2%); " + "; ".join(sorted(notes)))
     of_rows = output_feedback_rows(d)[1]
     rows = comparison_rows(d)
     height = 0.022 * (len(rows) + 1) + 0.01

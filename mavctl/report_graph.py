@@ -4,7 +4,7 @@ A report (:func:`mavctl.evidence.gather`) is, per controller spec, its design (h
 process: the pages need the designed controller) and then independent jobs: every scenario ×
 fidelity run of its verification plus the resolved hover baseline of the fidelity comparison
 (:func:`mavctl.verify.submit_verification`), one job per gust-tolerance envelope point (its
-bracket-and-bisect search, :func:`mavctl.envelope.submit_envelope`), the same scenarios on the
+guided search, :func:`mavctl.envelope.submit_envelope`), the same scenarios on the
 Kalman estimate from the report's sensors (output feedback), and, per vehicle, one job per
 sample of the Monte Carlo on performance (:func:`mavctl.performance.submit_performance`).
 

@@ -310,6 +310,11 @@ def test_an_envelope_searched_with_early_exit_equals_the_full_search():
     c = design_for("fruit_fly", "lqr")
     template, _ = _gust_with(attitude_limit=math.radians(2.0))   # failures by attitude: early exits happen
     kw = dict(families=("gust",), directions=("+x", "+y"), scenarios=[template], tolerance=0.05)
-    full, early = envelope(c, **kw), envelope(c, early_exit=True, **kw)
+    full, early = envelope(c, search="bisect", **kw), envelope(c, early_exit=True, search="bisect", **kw)
     assert {p.criterion for p in full.points} == {"attitude_limit"}
     assert early == full
+    # the guided search (the default): a stopped run has no ratios to guide by, so it probes
+    # elsewhere, and finds the same boundary to the search's tolerance, failing by the same criterion
+    guided_early = envelope(c, early_exit=True, **kw)
+    for g, f in zip(guided_early.points, full.points):
+        assert g.criterion == f.criterion and abs(g.speed_U - f.speed_U) <= 0.05 * max(g.speed_U, f.speed_U)
