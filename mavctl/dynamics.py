@@ -111,6 +111,20 @@ def steps_for(A: np.ndarray, flap_frequency: float) -> int:
     return max(1, int(np.ceil(fastest / AVERAGED_STEP_LIMIT - 1e-12)))
 
 
+def hover_defect(model: be.BladeElementModel, reference: be.BladeElementModel, params) -> np.ndarray:
+    """f_model(0, params, 0) − f_reference(0, params, 0) [12]: how far the cycle-averaged ẋ
+    of ``model`` at hover (zero state and wind) is from that of ``reference`` (same vehicle),
+    e.g. a coarse quadrature's error at the reference's trim.  Only the six velocity and rate
+    entries can be non-zero.  :class:`AveragedDynamics` with ``rhs_offset`` = this has, at
+    ``params``, the reference's hover ẋ to round-off: its trim is then the equilibrium."""
+    x = np.zeros(N_STATES)
+
+    def xdot(m: be.BladeElementModel) -> np.ndarray:
+        return np.array(rigid_body_rhs(x, np.array(m.averaged(np.zeros(6), params)).ravel(), m.vehicle), float)
+
+    return xdot(model) - xdot(reference)
+
+
 @dataclass(frozen=True)
 class _WingbeatDynamics:
     """What both models share: a blade-element model and its vehicle."""
@@ -134,11 +148,17 @@ class AveragedDynamics(_WingbeatDynamics):
     """
 
     steps_per_beat: int = 2
+    #: a constant [12] subtracted from ẋ, or None: the defect correction of a coarse
+    #: average (:func:`hover_defect`), which puts the hover back on a reference's trim
+    rhs_offset: tuple[float, ...] | None = None
 
     @cached_property
     def rhs(self) -> ca.Function:
         x, params, wind = _symbols()
         xdot = _symbolic_xdot(self.vehicle, x, wind, lambda nu: self.model.averaged(nu, params))
+        if self.rhs_offset is not None:
+            # only the non-zero entries: a zero would add an instruction per stage
+            xdot = ca.vertcat(*[xdot[i] - c if c != 0.0 else xdot[i] for i, c in enumerate(self.rhs_offset)])
         return ca.Function("averaged_rhs", [x, params, wind], [xdot], ["x", "params", "wind"], ["xdot"])
 
     @cached_property

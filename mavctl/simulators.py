@@ -34,16 +34,36 @@ from .errors import ArgumentError
 from .plant import Plant, mixer_matrix
 from .signals import FIDELITIES, STATES
 
-#: cycle-average nodes per half-stroke of the averaged fidelity (see BladeElementModel).
-#: The study (``_averaged_error`` of tests/test_speed_invariants.py: 20 open-loop beats from
-#: 0.1 U / 0.1 rad against 48 nodes and 8 RK4 steps, the fidelity's own steps per beat):
-#: 6 nodes 1.2e-2 (fruit fly), 1.8e-2 (hawkmoth), 3.6e-3 (bumblebee); 8 nodes 1.9e-3,
-#: 4.8e-3, 1.4e-3; 12 nodes 5.3e-4, 1.9e-3, 7.3e-4.  8 is the fewest within the 1%
-#: convergence tolerance on every vehicle, with a margin of 2 or more — but at 8 the trim
-#: (solved on the plant's 24-node average) is no longer the averaged fidelity's equilibrium to
-#: round-off: the fruit fly's hover drifts 3e-6 m/s a beat in w (7e-5 of the weight), against
-#: < 1e-7 at 12, which tests/test_ekf.py checks.  So 12 it stays.
-AVERAGED_POINTS_PER_HALFSTROKE = 12
+#: cycle-average nodes per half-stroke of the averaged fidelity (see BladeElementModel), whose
+#: rhs carries the defect correction of :func:`averaged_beat` (the trim stays its equilibrium).
+#: The study: ``_averaged_error`` of tests/test_speed_invariants.py, 20 open-loop beats from
+#: 0.1 U / 0.1 rad (every state; "mirrored": all signs flipped) against 48 nodes and 8 RK4
+#: steps, at the fidelity's own steps per beat (1; hawkmoth 2), without / with the correction::
+#:
+#:     nodes  fruit fly        hawkmoth         bumblebee        stalk-eyed fly (0.05)
+#:     6      1.2e-2/1.3e-2    1.8e-2/2.1e-2    3.6e-3/4.0e-3    1.1e-2/1.1e-2
+#:     7      1.9e-3/1.7e-3    3.6e-3/2.0e-3    8.8e-4/9.1e-4    1.7e-3/1.1e-3
+#:     8      1.9e-3/1.9e-3    4.8e-3/4.8e-3    1.4e-3/1.4e-3    5.6e-4/3.7e-4
+#:     12     5.3e-4/5.3e-4    1.9e-3/1.9e-3    7.3e-4/7.3e-4    9.8e-4/9.8e-4
+#:     mirrored start:
+#:     6      1.1e-2/1.2e-2    2.5e-2/2.8e-2    1.5e-3/1.5e-3    8.0e-3/8.6e-3
+#:     7      2.8e-3/2.3e-3    5.2e-3/4.0e-3    1.0e-3/9.7e-4    2.9e-3/1.4e-3
+#:     8      1.2e-3/1.2e-3    3.2e-3/4.2e-3    6.0e-4/5.6e-4    7.4e-4/2.5e-4
+#:     12     5.3e-4/5.3e-4    3.5e-3/3.5e-3    3.7e-4/3.7e-4    4.2e-4/4.2e-4
+#:
+#: The stalk-eyed fly starts from 0.05 U / 0.05 rad: from 0.1 it tumbles (3.4 rad of roll and
+#: 44 rad/s of roll rate by beat 20) and no resolution converges over 20 beats (0.94 at 12
+#: nodes, also with 4 RK4 steps); over its first 10 beats 6.2e-2, 3.3e-2, 4.3e-2 and 7.0e-3 at
+#: 6, 7, 8 and 12 nodes, with or without the correction.  Odd node counts put a node at
+#: mid-stroke: 7 is no worse than 8 in the worst case of each vehicle (4.0e-3 against 4.8e-3,
+#: the hawkmoth; a margin of 2.5 on the 1% tolerance) at 7/8 of the cost, 6 fails.
+#: Hover drift, the largest |x_next| in state scales after one beat from the trim (fruit fly,
+#: hawkmoth, stalk-eyed fly, bumblebee): uncorrected 6 nodes 1.6e-5, 6.2e-5, 1.4e-5, 5.9e-6;
+#: 7 nodes 8.2e-6, 3.1e-5, 7.3e-6, 3.0e-6; 8 nodes 2.9e-6, 1.1e-5, 2.6e-6, 1.0e-6; 12 nodes
+#: 2.0e-9, 7.6e-9, 1.8e-9, 7.2e-10; corrected ≤ 3.2e-16 at every node count.  The correction
+#: changes the responses above by little either way (it is a constant ẋ of 1e-6 to 1e-5 of the
+#: scales a beat).
+AVERAGED_POINTS_PER_HALFSTROKE = 7
 
 #: the dynamic states of the periodic orbit: u v w p q r phi_b theta_b (psi_b and the
 #: position drift freely)
@@ -82,11 +102,20 @@ class LinearStepper:
 
 
 @functools.lru_cache(maxsize=32)
-def averaged_beat(model: be.BladeElementModel, steps_per_beat: int) -> ca.Function:
-    """The averaged model's one-beat map for a strip model, built once per (equal) model:
-    plants of one vehicle (one per controller) share it."""
-    model = replace(model, points_per_halfstroke=AVERAGED_POINTS_PER_HALFSTROKE)
-    return dyn.AveragedDynamics(model, steps_per_beat=steps_per_beat).beat
+def averaged_beat(model: be.BladeElementModel, steps_per_beat: int, trim_params: tuple[float, ...],
+                  points_per_halfstroke: int = AVERAGED_POINTS_PER_HALFSTROKE,
+                  corrected: bool = True) -> ca.Function:
+    """The averaged fidelity's one-beat map ``(x[12], params[9], wind[3]) -> x_next[12]``:
+    ``steps_per_beat`` RK4 steps of the cycle average on ``points_per_halfstroke`` nodes of
+    ``model`` (the plant's model, whose trim ``trim_params`` is), with the defect correction
+    (``corrected``): ẋ = f_N(x, params, wind) − [f_N(0, trim, 0) − f_model(0, trim, 0)]
+    (:func:`mavctl.dynamics.hover_defect`), so that the trim is this map's equilibrium to
+    round-off.  Built once per (equal) model and trim: plants of one vehicle (one per
+    controller) share it."""
+    coarse = replace(model, points_per_halfstroke=points_per_halfstroke)
+    offset = tuple(float(c) for c in dyn.hover_defect(coarse, model, np.asarray(trim_params, float))) \
+        if corrected else None
+    return dyn.AveragedDynamics(coarse, steps_per_beat=steps_per_beat, rhs_offset=offset).beat
 
 
 class NumericCall:
@@ -115,7 +144,10 @@ class NumericCall:
         return b
 
     def __call__(self, *values) -> list[np.ndarray]:
-        args, res, trigger, _buf = self._buffers()
+        try:
+            args, res, trigger, _buf = self._local.b
+        except AttributeError:
+            args, res, trigger, _buf = self._buffers()
         for a, v in zip(args, values):
             a[:] = v
         trigger()
@@ -155,7 +187,7 @@ class AveragedStepper(_Mapped):
 
     def __init__(self, plant: Plant):
         self.steps_per_beat = dyn.steps_for(plant.A, plant.flap_frequency)
-        self.f = averaged_beat(plant.model, self.steps_per_beat)
+        self.f = averaged_beat(plant.model, self.steps_per_beat, tuple(plant.trim_params))
         self.plant = plant
         #: kinematic parameters at trim, and the mixer of the plant's inputs
         self.params0, self.mixer = np.asarray(plant.trim_params, float), mixer_matrix(tuple(plant.inputs))

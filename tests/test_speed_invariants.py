@@ -3,9 +3,11 @@
 - the resolved model's RK4 step keeps each wing's half-stroke of its midpoint, so a
   round-off change of the split cycle cannot flip a stroke reversal on a step boundary
   (the per-node choice it replaced does flip it: the failing case);
-- the averaged model's default resolution (RK4 steps chosen from the fastest mode, 8
-  averaging nodes per half-stroke) stays within the convergence tolerance of a fine
-  reference (one step fails it for the hawkmoth, 6 nodes for the fruit fly and the hawkmoth);
+- the averaged model's default resolution (RK4 steps chosen from the fastest mode, few
+  averaging nodes per half-stroke, defect-corrected at the trim) stays within the convergence
+  tolerance of a fine reference (one step fails it for the hawkmoth, 6 nodes for the fruit fly
+  and the hawkmoth), and the trim is its equilibrium on every bundled vehicle (without the
+  defect correction it drifts: the failing case);
 - the steppers' buffered and mapped CasADi calls give the plain call's values bit for bit;
 - plants of one vehicle share the compiled one-beat maps;
 - the batched Monte Carlo gives the sample-by-sample values bit for bit, in this process and
@@ -99,7 +101,10 @@ def _averaged_run(species, points, steps, beats=20):
     x0 = np.zeros(12)
     x0[:6] = np.array([0.1, -0.1, 0.1, 0.1, -0.1, 0.1]) * state_scales(v)[:6]
     x0[I["phi_b"]], x0[I["theta_b"]] = 0.1, -0.1
-    f = dyn.AveragedDynamics(be.BladeElementModel(v, points_per_halfstroke=points), steps_per_beat=steps).beat
+    if points == REFERENCE_POINTS:
+        f = dyn.AveragedDynamics(be.BladeElementModel(v, points_per_halfstroke=points), steps_per_beat=steps).beat
+    else:  # the fidelity's own beat (defect-corrected at the plant's trim) on ``points`` nodes
+        f = sim.averaged_beat(plant.model, steps, tuple(plant.trim_params), points)
     xs = [x0]
     for _ in range(beats):
         xs.append(np.array(f(xs[-1], plant.trim_params, NO_WIND)).ravel())
@@ -111,10 +116,16 @@ def _plant(species):
     return build_plant(species)
 
 
+#: the fine reference of the averaged fidelity's convergence: nodes per half-stroke, RK4 steps per beat
+REFERENCE_POINTS, REFERENCE_STEPS = 48, 8
+
+
 def _averaged_error(species, points, steps, beats=20):
     """Largest difference over ``beats`` open-loop beats from 0.1 U / 0.1 rad (every state),
-    relative to that state's largest response, against 48 nodes and 8 RK4 steps per beat."""
-    coarse, fine = _averaged_run(species, points, steps, beats), _averaged_run(species, 48, 8, beats)
+    relative to that state's largest response, of the averaged fidelity's beat on ``points``
+    nodes and ``steps`` RK4 steps against 48 nodes and 8 RK4 steps per beat."""
+    coarse = _averaged_run(species, points, steps, beats)
+    fine = _averaged_run(species, REFERENCE_POINTS, REFERENCE_STEPS, beats)
     states = [i for i in range(12) if i != I["psi_b"]]
     return max(np.max(np.abs(coarse[:, i] - fine[:, i])) / np.max(np.abs(fine[:, i])) for i in states)
 
@@ -139,10 +150,38 @@ def test_one_averaged_step_per_beat_is_too_coarse_for_the_hawkmoth():
 @pytest.mark.parametrize("species, steps", [("fruit_fly", 1), ("hawkmoth", 2)])
 def test_six_averaging_nodes_are_too_few(species, steps):
     """The failing case of the 1% convergence criterion for the averaging nodes: 6 per half-stroke
-    (8 pass it; the fidelity uses 12, :data:`mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE`, so that
-    the trim stays its equilibrium: tests/test_ekf.py)."""
+    (the fidelity's :data:`mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE` pass it)."""
     assert sim.AVERAGED_POINTS_PER_HALFSTROKE > 6
     assert _averaged_error(species, 6, steps) > 0.01
+
+
+def _hover_drift(plant, beat) -> float:
+    """One beat of ``beat`` from the hover at the plant's trim: the largest |x_next| in state scales."""
+    x_next = np.array(beat(np.zeros(12), plant.trim_params, NO_WIND)).ravel()
+    return float(np.max(np.abs(x_next) / state_scales(plant.vehicle, plant.flap_frequency)))
+
+
+@pytest.mark.parametrize("species", ["fruit_fly", "hawkmoth", "stalk_eyed_fly", "bumblebee"])
+def test_the_hover_is_the_averaged_fidelitys_equilibrium(species):
+    """The criterion: from the hover, one beat of the averaged fidelity at zero input and wind
+    moves no state by more than 1e-9 of its scale (the defect correction puts the plant's trim,
+    solved on the 24-node average, back on the coarse average's equilibrium; measured ~3e-16)."""
+    plant = _plant(species)
+    x_next, mean = sim.stepper(plant, "averaged")(np.zeros(12), np.zeros(len(plant.inputs)), NO_WIND)
+    scale = state_scales(plant.vehicle, plant.flap_frequency)
+    assert np.max(np.abs(x_next) / scale) < 1e-9 and np.max(np.abs(mean) / scale) < 1e-9
+
+
+@pytest.mark.parametrize("species", ["fruit_fly", "hawkmoth"])
+def test_without_the_defect_correction_the_hover_drifts(species):
+    """The failing case of the equilibrium criterion: the same nodes without the defect correction
+    drift by more than 1e-7 of a state scale a beat (fruit fly ~3e-6 in w at 8 nodes), while the
+    corrected beat stays within 1e-9."""
+    plant = _plant(species)
+    steps, trim = dyn.steps_for(plant.A, plant.flap_frequency), tuple(plant.trim_params)
+    raw = sim.averaged_beat(plant.model, steps, trim, sim.AVERAGED_POINTS_PER_HALFSTROKE, corrected=False)
+    assert _hover_drift(plant, raw) > 1e-7
+    assert _hover_drift(plant, sim.averaged_beat(plant.model, steps, trim)) < 1e-9
 
 
 @pytest.mark.parametrize("fidelity", ["averaged", "resolved"])
