@@ -166,6 +166,13 @@ def numeric(f: ca.Function):
                                 f.call([ca.reshape(ca.DM(v), *f.size_in(i)) for i, v in enumerate(values)])]
 
 
+def _params(stepper: "_Mapped", u) -> np.ndarray:
+    """The kinematic parameters of input ``u``: params0 + mixer·u.  ``ndarray.dot`` costs half
+    of ``@`` on these small arrays, with the same values: a mixer row has at most two entries,
+    each ±1, so every order of the sum rounds once, alike."""
+    return stepper.params0 + stepper.mixer.dot(u)
+
+
 class _Mapped:
     """What the nonlinear steppers share: numeric calls of their beat ``f``, one and mapped."""
 
@@ -194,8 +201,10 @@ class AveragedStepper(_Mapped):
         self._call, self._maps = numeric(self.f), {}
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x_next, = self._call(x, self.params0 + self.mixer @ u, wind)
-        return x_next, 0.5 * (x + x_next)
+        x_next, = self._call(x, _params(self, u), wind)
+        mean = x + x_next
+        mean *= 0.5  # 0.5 * (x + x_next), one temporary fewer
+        return x_next, mean
 
     def many(self, X: np.ndarray, U: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The beat of N vehicles at once: rows of X (N, 12), U (N, m), W (N, 3); one mapped
@@ -241,8 +250,11 @@ class ResolvedStepper(_Mapped):
         self._call, self._maps = numeric(self.f), {}
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x_next, x_mean = self._call(x + self.trim.orbit_state, self.params0 + self.mixer @ u, wind)
-        return x_next - self.trim.orbit_state, x_mean - self.trim.mean_state
+        trim = self.trim
+        x_next, x_mean = self._call(x + trim.orbit_state, _params(self, u), wind)
+        x_next -= trim.orbit_state  # the call's outputs are fresh arrays
+        x_mean -= trim.mean_state
+        return x_next, x_mean
 
     def many(self, X: np.ndarray, U: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The beat of N vehicles at once (see :meth:`AveragedStepper.many`)."""

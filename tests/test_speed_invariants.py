@@ -203,6 +203,21 @@ def test_the_steppers_numeric_calls_are_the_casadi_calls(fly, fidelity):
         assert np.array_equal(many_next[i], one_next) and np.array_equal(many_mean[i], one_mean)
 
 
+def _rows_of_at_most_two_unit_terms(M: np.ndarray) -> bool:
+    return bool(np.all((M != 0).sum(axis=1) <= 2) and np.all(np.abs(M[M != 0]) == 1.0))
+
+
+def test_every_mixer_row_sums_at_most_two_unit_terms():
+    """What lets the steppers form params0 + mixer·u with ``ndarray.dot`` and the batch with ``@``
+    and still agree bit for bit (every order of such a sum rounds once, alike); the failing cases:
+    a row of three terms, a coefficient of 0.5."""
+    from mavctl.plant import MIXER, mixer_matrix
+
+    assert _rows_of_at_most_two_unit_terms(mixer_matrix(tuple(MIXER)))
+    assert not _rows_of_at_most_two_unit_terms(np.array([[1.0, -1.0, 1.0]]))
+    assert not _rows_of_at_most_two_unit_terms(np.array([[0.5, 0.0]]))
+
+
 def test_without_function_buffer_the_plain_call_gives_the_same_values(fly, monkeypatch):
     """The fallback of :func:`mavctl.simulators.numeric` (a CasADi without ``Function.buffer``),
     on a mapped beat whose arguments are matrices."""
