@@ -140,8 +140,9 @@ class _WingbeatDynamics:
 class AveragedDynamics(_WingbeatDynamics):
     """Model (a): the cycle-averaged wrench of a blade-element model.
 
-    ``rhs(x[12], params[9], wind[3]) -> ẋ[12]`` is a CasADi function; ``beat(x, params,
-    wind) -> x`` integrates one wingbeat (duration 1/n) with ``steps_per_beat`` RK4 steps
+    ``rhs(x[12], params[9], wind[3]) -> ẋ[12]`` is a CasADi function (less ``rhs_offset``,
+    where given: the defect correction of a coarse average, :func:`hover_defect`); ``beat(x,
+    params, wind) -> x`` integrates one wingbeat (duration 1/n) with ``steps_per_beat`` RK4 steps
     (2 by default: 20 beats from a 0.05 rad / 0.05 m/s perturbation of the fruit fly end
     within 5e-6, relative, of 8 steps per beat; :func:`steps_for` picks the fewest that
     keep the fastest mode well resolved).
