@@ -19,32 +19,42 @@ Run ``python benchmarks/averaged.py`` (``--help`` for the options).
 
 Recorded run
 ------------
-``--rounds 1 --repeats 5 --calls 50``, the 2-core development machine shared with other
-jobs (load average 5.4); CPU µs per beat, averaged/resolved, against ``/work/main``::
+Default options (``--rounds 3 --repeats 5 --calls 100``), the 2-core development machine
+shared with other jobs (load average 6.1); CPU µs per beat (median of the rounds' medians),
+averaged / resolved, ``/work/main`` (12 averaging nodes) against this tree (7, defect-
+corrected)::
 
     vehicle          before: avg   res  ratio    after: avg   res  ratio
-    fruit_fly                175   207   0.84           93   190   0.49
-    hawkmoth                 288   215   1.34          132   142   0.93
-    stalk_eyed_fly           353   372   0.95           66   138   0.47
-    bumblebee                163   210   0.78           65   133   0.49
+    fruit_fly                 87   127   0.69           53   125   0.42
+    hawkmoth                 168   137   1.23           96   124   0.78
+    stalk_eyed_fly            90   130   0.69           56   134   0.42
+    bumblebee                 90   134   0.67           53   122   0.43
 
-What changed: 8 averaging nodes per half-stroke instead of 12 (the fewest within the 1%
-convergence tolerance: ``mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE``), ``casadi.cse``
-of the beat graph (the state-independent kinematics of the nodes once a beat, not once per
-RK4 stage: 24 300 → 20 400 instructions for the fruit fly), and both steppers calling
-CasADi through numpy buffers (``Function.buffer``; a DM per call cost ≈ 50 µs).
+What changed: 7 averaging nodes per half-stroke instead of 12
+(``mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE`` has the study: within the 1%
+convergence tolerance of 48 nodes on every bundled vehicle, worst 4.0e-3, the hawkmoth), with
+a defect correction that keeps the trim the fidelity's equilibrium (ẋ less the coarse
+average's error at the trim, ``mavctl.dynamics.hover_defect``: the hover drifts ≤ 3e-16 of the
+state scales a beat, against 8e-6 uncorrected): 30 600 → 18 100 instructions for the fruit
+fly's beat.  The steppers' Python overhead per call (measured with the CasADi call replaced
+by a no-op: 3.65 → 3.1 µs averaged, 3.9 → 3.25 µs resolved) lost a temporary or two and
+``mixer @ u`` (``ndarray.dot`` costs half on these small arrays, with the same values).
+Earlier: ``casadi.cse`` of the beat graph (the state-independent kinematics of the nodes once
+a beat, not once per RK4 stage), and both steppers calling CasADi through numpy buffers
+(``Function.buffer``; a DM per call cost ≈ 50 µs).
 
 Why not ≤ ¼: a beat evaluates (RK4 stages) × (2 half-strokes × nodes) × 2 wings × 4 strips
-strip terms — 4 × 16 × 8 = 512 for the fruit fly, 1 024 for the hawkmoth (2 steps) —
-against the resolved model's 72 × 8 = 576, at about the same cost per strip term (≈ 33
+strip terms — 4 × 14 × 8 = 448 for the fruit fly, 896 for the hawkmoth (2 steps) — against
+the resolved model's 72 × 8 = 576, at about the same cost per strip term (≈ 33
 instructions: atan2, sin, cos, sqrt and the arithmetic, all depending on the airspeed).
 Only 15% of the averaged wrench is state-independent (what ``cse`` can share), 6 nodes
-fail the tolerance, and the cheaper integrations tried fail it too: the wrench at a
-predicted mid-beat airspeed, linear about it with the hover Jacobian (3.6e-3 against
-3.1e-4 of the fine reference for the fruit fly, 4e-2 for the hawkmoth), an exponential
-integrator (ETD2RK on the hover A: 0.10 fruit fly, 0.60 hawkmoth; ETD1 0.56 and 2.2), fewer
-strips on the chord's own Gauss rule (exact hover moments): two give the hawkmoth 1.1e-2 at
-8 nodes, three 8.8e-3 (fruit fly 2.3e-3: a 25% saving, too close to the tolerance to take).  CasADi's JIT (C through gcc -O1) runs the fruit fly's averaged beat 2.4× faster
+fail the tolerance, and the cheaper integrations tried fail it too: RK2 and RK3 with one
+step, the wrench at a predicted mid-beat airspeed, linear about it with the hover Jacobian
+(3.6e-3 against 3.1e-4 of the fine reference for the fruit fly, 4e-2 for the hawkmoth), an
+exponential integrator (ETD2RK on the hover A: 0.10 fruit fly, 0.60 hawkmoth; ETD1 0.56 and
+2.2), fewer strips on the chord's own Gauss rule (exact hover moments): two give the hawkmoth
+1.1e-2 at 8 nodes, three 8.8e-3 (fruit fly 2.3e-3: a 25% saving, too close to the tolerance
+to take).  CasADi's JIT (C through gcc -O1) runs the fruit fly's averaged beat 2.4× faster
 with the same bits but takes 16 s to compile per process, so it is not used.
 """
 
@@ -60,6 +70,29 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
 VEHICLES = ("fruit_fly", "hawkmoth", "stalk_eyed_fly", "bumblebee")
+
+
+def python_overhead(step, x, u, wind, repeats: int, calls: int) -> float:
+    """Median CPU per call [s] of ``step`` with its CasADi evaluation replaced by a no-op (the
+    trigger of its ``simulators.NumericCall`` buffers): the stepper's own Python; NaN where the
+    tree has no such buffers."""
+    import numpy as np
+
+    local = getattr(getattr(step, "_call", None), "_local", None)
+    saved = getattr(local, "b", None)
+    if saved is None:
+        return float("nan")
+    local.b = (saved[0], saved[1], lambda: None, *saved[3:])
+    try:
+        cpu = []
+        for _ in range(repeats):
+            c = time.process_time()
+            for _ in range(10 * calls):
+                step(x, u, wind)
+            cpu.append((time.process_time() - c) / (10 * calls))
+        return float(np.median(cpu))
+    finally:
+        local.b = saved
 
 
 def measure(vehicles: list[str], repeats: int, calls: int) -> dict:
@@ -93,7 +126,8 @@ def measure(vehicles: list[str], repeats: int, calls: int) -> dict:
                 cpu.append((time.process_time() - c) / calls)
                 wall.append((time.perf_counter() - w) / calls)
             out[f"{name}/{fidelity}"] = {"cpu": float(np.median(cpu)), "wall": float(np.median(wall)),
-                                         "build_first": build_first, "build_second": build_second}
+                                         "build_first": build_first, "build_second": build_second,
+                                         "python": python_overhead(step, x, u, wind, repeats, calls)}
     return out
 
 
@@ -125,15 +159,22 @@ def main(argv=None) -> int:
     print(f"one-beat map per beat, median over {args.rounds} rounds (load average {os.getloadavg()[0]:.1f} "
           f"on {os.cpu_count()} cores; a shared machine)")
     print(f"{'vehicle':16s} {'tree':7s} {'averaged µs':>12s} {'resolved µs':>12s} {'ratio':>6s} "
-          f"{'(wall a/r µs)':>15s}  {'build 1st a/r s':>16s}  {'build 2nd a/r s':>16s}")
+          f"{'(wall a/r µs)':>15s}  {'python a/r µs':>14s}  {'build 1st a/r s':>16s}  {'build 2nd a/r s':>16s}")
+    cpu = {}
     for name in vehicles:
         for label in trees:
-            get = lambda fid, key: median([r[f"{name}/{fid}"][key] for r in results[label]])  # noqa: E731
-            a, r = get("averaged", "cpu"), get("resolved", "cpu")
+            get = lambda fid, key: median([r[f"{name}/{fid}"].get(key, float("nan"))  # noqa: E731
+                                           for r in results[label]])
+            a, r = cpu[name, label] = get("averaged", "cpu"), get("resolved", "cpu")
             print(f"{name:16s} {label:7s} {a * 1e6:12.0f} {r * 1e6:12.0f} {a / r:6.2f} "
                   f"{get('averaged', 'wall') * 1e6:7.0f}/{get('resolved', 'wall') * 1e6:<7.0f}  "
+                  f"{get('averaged', 'python') * 1e6:6.2f}/{get('resolved', 'python') * 1e6:<7.2f}  "
                   f"{get('averaged', 'build_first'):7.2f}/{get('resolved', 'build_first'):<8.2f}  "
                   f"{get('averaged', 'build_second'):7.2f}/{get('resolved', 'build_second'):<8.2f}")
+    print("after ÷ before, CPU per beat:")
+    for name in vehicles:
+        (a0, r0), (a1, r1) = cpu[name, "before"], cpu[name, "after"]
+        print(f"{name:16s} averaged {a1 / a0:5.2f}   resolved {r1 / r0:5.2f}")
     return 0
 
 
