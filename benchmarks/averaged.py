@@ -19,26 +19,32 @@ Run ``python benchmarks/averaged.py`` (``--help`` for the options).
 
 Recorded run
 ------------
-Default options (``--rounds 3 --repeats 5 --calls 100``), the 2-core development machine
-shared with other jobs (load average 6.1); CPU µs per beat (median of the rounds' medians),
+``--rounds 5`` (5 timed loops of 100 beats a round), the 2-core development machine shared
+with other jobs (load average 5.2); CPU µs per beat (median of the rounds' medians),
 averaged / resolved, ``/work/main`` (12 averaging nodes) against this tree (7, defect-
-corrected)::
+corrected), and the steppers' own Python per call (µs, averaged / resolved)::
 
-    vehicle          before: avg   res  ratio    after: avg   res  ratio
-    fruit_fly                 87   127   0.69           53   125   0.42
-    hawkmoth                 168   137   1.23           96   124   0.78
-    stalk_eyed_fly            90   130   0.69           56   134   0.42
-    bumblebee                 90   134   0.67           53   122   0.43
+    vehicle          before: avg   res  ratio  python     after: avg   res  ratio  python
+    fruit_fly                 89   129   0.69  3.60/3.81          54   129   0.42  3.08/3.29
+    hawkmoth                 165   131   1.26  3.63/3.75         100   134   0.74  3.10/3.32
+    stalk_eyed_fly            91   131   0.69  3.67/3.74          55   130   0.42  3.08/3.26
+    bumblebee                 89   131   0.68  3.65/3.86          54   127   0.43  3.10/3.27
+
+After ÷ before: the averaged beat 0.61 on every vehicle, the resolved one 0.96–1.03 (its
+0.5 µs less Python is within the noise of its 130 µs).  Build of the first plant's averaged
+beat: 1.2–2.1 s → 0.7–1.1 s (a second plant of the vehicle shares it: 0.00 s).
 
 What changed: 7 averaging nodes per half-stroke instead of 12
 (``mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE`` has the study: within the 1%
-convergence tolerance of 48 nodes on every bundled vehicle, worst 4.0e-3, the hawkmoth), with
+convergence tolerance of 48 nodes on every bundled vehicle, worst 4.0e-3, the hawkmoth; the
+stalk-eyed fly from 0.05 U / 0.05 rad, as from 0.1 it tumbles), with
 a defect correction that keeps the trim the fidelity's equilibrium (ẋ less the coarse
 average's error at the trim, ``mavctl.dynamics.hover_defect``: the hover drifts ≤ 3e-16 of the
 state scales a beat, against 8e-6 uncorrected): 30 600 → 18 100 instructions for the fruit
-fly's beat.  The steppers' Python overhead per call (measured with the CasADi call replaced
-by a no-op: 3.65 → 3.1 µs averaged, 3.9 → 3.25 µs resolved) lost a temporary or two and
-``mixer @ u`` (``ndarray.dot`` costs half on these small arrays, with the same values).
+fly's beat.  The steppers' Python per call (the "python" column: the CasADi call replaced by
+a no-op) lost a temporary or two and ``mixer @ u`` (``ndarray.dot`` costs half on these small
+arrays, with the same values); what is left is the copies in and out of the buffers, the
+parameter vector and the beat mean, ≈ 3 µs of the averaged beat's 54.
 Earlier: ``casadi.cse`` of the beat graph (the state-independent kinematics of the nodes once
 a beat, not once per RK4 stage), and both steppers calling CasADi through numpy buffers
 (``Function.buffer``; a DM per call cost ≈ 50 µs).
