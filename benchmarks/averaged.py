@@ -19,32 +19,48 @@ Run ``python benchmarks/averaged.py`` (``--help`` for the options).
 
 Recorded run
 ------------
-``--rounds 1 --repeats 5 --calls 50``, the 2-core development machine shared with other
-jobs (load average 5.4); CPU µs per beat, averaged/resolved, against ``/work/main``::
+``--rounds 5`` (5 timed loops of 100 beats a round), the 2-core development machine shared
+with other jobs (load average 5.2); CPU µs per beat (median of the rounds' medians),
+averaged / resolved, ``/work/main`` (12 averaging nodes) against this tree (7, defect-
+corrected), and the steppers' own Python per call (µs, averaged / resolved)::
 
-    vehicle          before: avg   res  ratio    after: avg   res  ratio
-    fruit_fly                175   207   0.84           93   190   0.49
-    hawkmoth                 288   215   1.34          132   142   0.93
-    stalk_eyed_fly           353   372   0.95           66   138   0.47
-    bumblebee                163   210   0.78           65   133   0.49
+    vehicle          before: avg   res  ratio  python     after: avg   res  ratio  python
+    fruit_fly                 89   129   0.69  3.60/3.81          54   129   0.42  3.08/3.29
+    hawkmoth                 165   131   1.26  3.63/3.75         100   134   0.74  3.10/3.32
+    stalk_eyed_fly            91   131   0.69  3.67/3.74          55   130   0.42  3.08/3.26
+    bumblebee                 89   131   0.68  3.65/3.86          54   127   0.43  3.10/3.27
 
-What changed: 8 averaging nodes per half-stroke instead of 12 (the fewest within the 1%
-convergence tolerance: ``mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE``), ``casadi.cse``
-of the beat graph (the state-independent kinematics of the nodes once a beat, not once per
-RK4 stage: 24 300 → 20 400 instructions for the fruit fly), and both steppers calling
-CasADi through numpy buffers (``Function.buffer``; a DM per call cost ≈ 50 µs).
+After ÷ before: the averaged beat 0.61 on every vehicle, the resolved one 0.96–1.03 (its
+0.5 µs less Python is within the noise of its 130 µs).  Build of the first plant's averaged
+beat: 1.2–2.1 s → 0.7–1.1 s (a second plant of the vehicle shares it: 0.00 s).
+
+What changed: 7 averaging nodes per half-stroke instead of 12
+(``mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE`` has the study: within the 1%
+convergence tolerance of 48 nodes on every bundled vehicle, worst 4.0e-3, the hawkmoth; the
+stalk-eyed fly from 0.05 U / 0.05 rad, as from 0.1 it tumbles), with
+a defect correction that keeps the trim the fidelity's equilibrium (ẋ less the coarse
+average's error at the trim, ``mavctl.dynamics.hover_defect``: the hover drifts ≤ 3e-16 of the
+state scales a beat, against 8e-6 uncorrected): 30 600 → 18 100 instructions for the fruit
+fly's beat.  The steppers' Python per call (the "python" column: the CasADi call replaced by
+a no-op) lost a temporary or two and ``mixer @ u`` (``ndarray.dot`` costs half on these small
+arrays, with the same values); what is left is the copies in and out of the buffers, the
+parameter vector and the beat mean, ≈ 3 µs of the averaged beat's 54.
+Earlier: ``casadi.cse`` of the beat graph (the state-independent kinematics of the nodes once
+a beat, not once per RK4 stage), and both steppers calling CasADi through numpy buffers
+(``Function.buffer``; a DM per call cost ≈ 50 µs).
 
 Why not ≤ ¼: a beat evaluates (RK4 stages) × (2 half-strokes × nodes) × 2 wings × 4 strips
-strip terms — 4 × 16 × 8 = 512 for the fruit fly, 1 024 for the hawkmoth (2 steps) —
-against the resolved model's 72 × 8 = 576, at about the same cost per strip term (≈ 33
+strip terms — 4 × 14 × 8 = 448 for the fruit fly, 896 for the hawkmoth (2 steps) — against
+the resolved model's 72 × 8 = 576, at about the same cost per strip term (≈ 33
 instructions: atan2, sin, cos, sqrt and the arithmetic, all depending on the airspeed).
 Only 15% of the averaged wrench is state-independent (what ``cse`` can share), 6 nodes
-fail the tolerance, and the cheaper integrations tried fail it too: the wrench at a
-predicted mid-beat airspeed, linear about it with the hover Jacobian (3.6e-3 against
-3.1e-4 of the fine reference for the fruit fly, 4e-2 for the hawkmoth), an exponential
-integrator (ETD2RK on the hover A: 0.10 fruit fly, 0.60 hawkmoth; ETD1 0.56 and 2.2), fewer
-strips on the chord's own Gauss rule (exact hover moments): two give the hawkmoth 1.1e-2 at
-8 nodes, three 8.8e-3 (fruit fly 2.3e-3: a 25% saving, too close to the tolerance to take).  CasADi's JIT (C through gcc -O1) runs the fruit fly's averaged beat 2.4× faster
+fail the tolerance, and the cheaper integrations tried fail it too: RK2 and RK3 with one
+step, the wrench at a predicted mid-beat airspeed, linear about it with the hover Jacobian
+(3.6e-3 against 3.1e-4 of the fine reference for the fruit fly, 4e-2 for the hawkmoth), an
+exponential integrator (ETD2RK on the hover A: 0.10 fruit fly, 0.60 hawkmoth; ETD1 0.56 and
+2.2), fewer strips on the chord's own Gauss rule (exact hover moments): two give the hawkmoth
+1.1e-2 at 8 nodes, three 8.8e-3 (fruit fly 2.3e-3: a 25% saving, too close to the tolerance
+to take).  CasADi's JIT (C through gcc -O1) runs the fruit fly's averaged beat 2.4× faster
 with the same bits but takes 16 s to compile per process, so it is not used.
 """
 
@@ -60,6 +76,29 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
 VEHICLES = ("fruit_fly", "hawkmoth", "stalk_eyed_fly", "bumblebee")
+
+
+def python_overhead(step, x, u, wind, repeats: int, calls: int) -> float:
+    """Median CPU per call [s] of ``step`` with its CasADi evaluation replaced by a no-op (the
+    trigger of its ``simulators.NumericCall`` buffers): the stepper's own Python; NaN where the
+    tree has no such buffers."""
+    import numpy as np
+
+    local = getattr(getattr(step, "_call", None), "_local", None)
+    saved = getattr(local, "b", None)
+    if saved is None:
+        return float("nan")
+    local.b = (saved[0], saved[1], lambda: None, *saved[3:])
+    try:
+        cpu = []
+        for _ in range(repeats):
+            c = time.process_time()
+            for _ in range(10 * calls):
+                step(x, u, wind)
+            cpu.append((time.process_time() - c) / (10 * calls))
+        return float(np.median(cpu))
+    finally:
+        local.b = saved
 
 
 def measure(vehicles: list[str], repeats: int, calls: int) -> dict:
@@ -93,7 +132,8 @@ def measure(vehicles: list[str], repeats: int, calls: int) -> dict:
                 cpu.append((time.process_time() - c) / calls)
                 wall.append((time.perf_counter() - w) / calls)
             out[f"{name}/{fidelity}"] = {"cpu": float(np.median(cpu)), "wall": float(np.median(wall)),
-                                         "build_first": build_first, "build_second": build_second}
+                                         "build_first": build_first, "build_second": build_second,
+                                         "python": python_overhead(step, x, u, wind, repeats, calls)}
     return out
 
 
@@ -125,15 +165,22 @@ def main(argv=None) -> int:
     print(f"one-beat map per beat, median over {args.rounds} rounds (load average {os.getloadavg()[0]:.1f} "
           f"on {os.cpu_count()} cores; a shared machine)")
     print(f"{'vehicle':16s} {'tree':7s} {'averaged µs':>12s} {'resolved µs':>12s} {'ratio':>6s} "
-          f"{'(wall a/r µs)':>15s}  {'build 1st a/r s':>16s}  {'build 2nd a/r s':>16s}")
+          f"{'(wall a/r µs)':>15s}  {'python a/r µs':>14s}  {'build 1st a/r s':>16s}  {'build 2nd a/r s':>16s}")
+    cpu = {}
     for name in vehicles:
         for label in trees:
-            get = lambda fid, key: median([r[f"{name}/{fid}"][key] for r in results[label]])  # noqa: E731
-            a, r = get("averaged", "cpu"), get("resolved", "cpu")
+            get = lambda fid, key: median([r[f"{name}/{fid}"].get(key, float("nan"))  # noqa: E731
+                                           for r in results[label]])
+            a, r = cpu[name, label] = get("averaged", "cpu"), get("resolved", "cpu")
             print(f"{name:16s} {label:7s} {a * 1e6:12.0f} {r * 1e6:12.0f} {a / r:6.2f} "
                   f"{get('averaged', 'wall') * 1e6:7.0f}/{get('resolved', 'wall') * 1e6:<7.0f}  "
+                  f"{get('averaged', 'python') * 1e6:6.2f}/{get('resolved', 'python') * 1e6:<7.2f}  "
                   f"{get('averaged', 'build_first'):7.2f}/{get('resolved', 'build_first'):<8.2f}  "
                   f"{get('averaged', 'build_second'):7.2f}/{get('resolved', 'build_second'):<8.2f}")
+    print("after ÷ before, CPU per beat:")
+    for name in vehicles:
+        (a0, r0), (a1, r1) = cpu[name, "before"], cpu[name, "after"]
+        print(f"{name:16s} averaged {a1 / a0:5.2f}   resolved {r1 / r0:5.2f}")
     return 0
 
 
