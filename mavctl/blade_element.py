@@ -236,8 +236,8 @@ class BladeElementModel:
         hover the integrand has kinks where the flow over a strip reverses near the stroke
         reversals, so convergence there is algebraic: 12 nodes keep the averaged wrench
         within ~2e-5 of the weight of a 48-node average at perturbations of 0.1 U and
-        0.1 rad per beat; the averaged closed-loop fidelity uses 8, the fewest that keep
-        its response within 1% of 48 nodes
+        0.1 rad per beat; the averaged closed-loop fidelity uses 7, defect-corrected at
+        the trim, which keep its response within 1% of 48 nodes
         (:data:`mavctl.simulators.AVERAGED_POINTS_PER_HALFSTROKE` has the study)
     neglect_base_translation : bool — drop ω × (0, 0, l1) from the strip velocity (the paper)
     force_model : str — "normal" (default, matches the closed forms) or "lift-drag"

@@ -65,7 +65,8 @@ def test_the_jacobian_is_the_finite_difference_of_the_beat():
 def test_at_hover_the_jacobian_is_the_plants_zoh_matrix(vehicle, tolerance):
     """The averaged map's Jacobian at hover against the Kalman filter's ZOH plant block (the design
     plant's A): they differ by the averaged fidelity's RK4 and quadrature error (measured, in the
-    Frobenius norm: 0.4 % fruit fly, 2.9 % hawkmoth, whose fastest mode takes two RK4 steps)."""
+    Frobenius norm: 0.18 % fruit fly, 0.03 % hawkmoth, whose fastest mode takes two RK4 steps; 0.4 % and
+    2.9 % with the 12-node average before the defect correction)."""
     plant = build_plant(vehicle)
     k = OutputFeedback(design_for(vehicle, "lqr"), DEFAULT).kalman
     x_next, F, G = _jacobians(plant, np.zeros(12))
