@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import textwrap
 
+from matplotlib.artist import Artist
+
 A4 = (8.27, 11.69)  # [in]
 #: no ink within this distance of the paper's edge [mm]
 MARGIN_MM = 5.0
@@ -46,6 +48,15 @@ def footer(fig, text: str) -> None:
 
 #: matplotlib's inset of a table placed at "upper left" (``Table.AXESPAD``), as a share of the axes
 _AXES_PAD = 0.02
+#: a row's height at ``row_scale`` 1 [pt]: matplotlib's table row (1.2 × its 10-pt ``Table.FONTSIZE``)
+_ROW_PT = 12.0
+#: the smallest font :func:`table` shrinks to [pt], and its step [pt]
+_MIN_FONT, _FONT_STEP = 5.0, 0.5
+#: a cell's text fits when it is this much narrower than the cell [px at the figure's dpi]
+_FIT_SLACK_PX = 1.0
+#: how far a text's measured width may stray from proportional to the font size (hinting) [px]: a size
+#: predicted to overflow by more than this is not tried
+_HINTING_PX = 2.0
 
 
 def _column_widths(rows: list[list[str]], header: list[str]) -> list[float]:
@@ -55,43 +66,150 @@ def _column_widths(rows: list[list[str]], header: list[str]) -> list[float]:
     return [n / total for n in lengths]
 
 
+class TableCell:
+    """One cell of a :class:`CellTable`: its box in the axes' coordinates and its text."""
+
+    def __init__(self, table: "CellTable", box: tuple[float, float, float, float], text):
+        self._table, self.box, self._text = table, box, text
+
+    def get_text(self):
+        """The cell's ``matplotlib.text.Text``."""
+        return self._text
+
+    def get_window_extent(self, renderer=None):
+        """The cell's box in display coordinates."""
+        from matplotlib.transforms import Bbox
+
+        x0, y0, w, h = self.box
+        return Bbox.from_bounds(x0, y0, w, h).transformed(self._table.axes.transAxes)
+
+
+class CellTable(Artist):
+    """A table drawn with a handful of artists: the header's shade, one path for every cell border
+    (0.3 pt), and one centred text per cell.  ``get_celld()`` maps (row, column) — row 0 the header —
+    to its :class:`TableCell`; ``get_window_extent()`` is the cells' union."""
+
+    def __init__(self, ax, texts: list[list[str]], widths: list[float], row_height: float, fontsize: float):
+        from matplotlib.patches import PathPatch, Rectangle
+        from matplotlib.path import Path
+        from matplotlib.text import Text
+
+        super().__init__()
+        #: the font size asked for [pt] (:func:`table` may shrink it to fit: :meth:`get_fontsize`)
+        self.requested_fontsize = fontsize
+        self.axes = ax
+        self.set_figure(ax.figure)
+        self.set_transform(ax.transAxes)
+        self.set_clip_on(False)
+        lefts = [_AXES_PAD + sum(widths[:j]) for j in range(len(widths) + 1)]
+        top, n = 1.0 - _AXES_PAD, len(texts)
+        tops = [top - i * row_height for i in range(n + 1)]
+        self._cells: dict[tuple[int, int], TableCell] = {}
+        for i, row in enumerate(texts):
+            for j, s in enumerate(row):
+                box = (lefts[j], tops[i + 1], widths[j], row_height)
+                t = Text(lefts[j] + widths[j] / 2, tops[i + 1] + row_height / 2, s, ha="center", va="center",
+                         fontsize=fontsize, clip_on=False)
+                self._cells[i, j] = TableCell(self, box, t)
+        shade = Rectangle((lefts[0], tops[1]), lefts[-1] - lefts[0], row_height, facecolor="0.9", linewidth=0,
+                          edgecolor="none")
+        verts = [(lefts[0], tops[-1]), (lefts[-1], tops[-1]), (lefts[-1], top), (lefts[0], top), (0, 0)]
+        codes = [Path.MOVETO, Path.LINETO, Path.LINETO, Path.LINETO, Path.CLOSEPOLY]
+        for y in tops[1:-1]:
+            verts += [(lefts[0], y), (lefts[-1], y)]
+            codes += [Path.MOVETO, Path.LINETO]
+        for x in lefts[1:-1]:
+            verts += [(x, tops[-1]), (x, top)]
+            codes += [Path.MOVETO, Path.LINETO]
+        grid = PathPatch(Path(verts, codes), fill=False, edgecolor="k", linewidth=0.3)
+        self._artists = [shade, grid] + [c.get_text() for c in self._cells.values()]
+        for a in self._artists:
+            a.set_figure(ax.figure)
+            a.set_transform(ax.transAxes)
+            a.set_clip_on(False)
+
+    def get_celld(self) -> dict[tuple[int, int], TableCell]:
+        return self._cells
+
+    def get_children(self):
+        return list(self._artists)
+
+    def get_fontsize(self) -> float:
+        """The cells' font size [pt]."""
+        return next(iter(self._cells.values())).get_text().get_fontsize()
+
+    def set_fontsize(self, size: float) -> None:
+        for c in self._cells.values():
+            c.get_text().set_fontsize(size)
+        self.stale = True
+
+    def get_window_extent(self, renderer=None):
+        from matplotlib.transforms import Bbox
+
+        return Bbox.union([c.get_window_extent() for c in (self._cells[min(self._cells)],
+                                                              self._cells[max(self._cells)])])
+
+    def draw(self, renderer):
+        if not self.get_visible():
+            return
+        renderer.open_group("table", gid=self.get_gid())
+        for a in self._artists:
+            a.draw(renderer)
+        renderer.close_group("table")
+        self.stale = False
+
+
+def _fit(cells: list[TableCell], limits: list[float], fontsize: float, renderer) -> float:
+    """The font size of the old shrink loop (``fontsize``, then 0.5-pt steps down, the first at which every
+    text is at most its cell's width less 1 px, or the first at or below 5 pt), from one measurement of each
+    text: widths scale with the size, so the sizes predicted to overflow by more than the hinting's few px
+    are skipped, and the loop's check runs from the first size left (once, unless hinting made it overflow)."""
+    steps = [fontsize]
+    while steps[-1] > _MIN_FONT:
+        steps.append(steps[-1] - _FONT_STEP)
+    widths = [c.get_text().get_window_extent(renderer).width for c in cells]
+    over = [max(w * s / fontsize - lim for w, lim in zip(widths, limits)) if cells else 0.0 for s in steps]
+    if over[0] <= 0:  # fits at the size asked for: measured already
+        return fontsize
+    k = next((k for k in range(1, len(steps)) if over[k] <= _HINTING_PX), len(steps) - 1)
+    for s in steps[k:-1]:
+        for c in cells:
+            c.get_text().set_fontsize(s)
+        if not _overflowing(cells, limits, renderer):
+            return s
+    return steps[-1]
+
+
+def _overflowing(cells: list[TableCell], limits: list[float], renderer) -> list[TableCell]:
+    return [c for c, lim in zip(cells, limits) if c.get_text().get_window_extent(renderer).width > lim]
+
+
 def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col_widths=None, title: str = "",
-          row_scale: float = 1.25):
+          row_scale: float = 1.25) -> CellTable:
     """A table filling the width of ``ax`` (axes hidden), header row shaded; column widths from the text
-    unless given, and the font shrunk (down to 5 pt) until every cell's text fits."""
+    unless given, and the font shrunk in 0.5-pt steps (down to 5 pt) until every cell's text fits.
+    Laid out as matplotlib's ``ax.table(loc="upper left")`` would (rows ``row_scale`` × 12 pt), drawn as a
+    :class:`CellTable`."""
     ax.axis("off")
     if title:
         ax.set_title(title, fontsize=9.5, loc="left", weight="bold")
     widths = _column_widths(rows, header) if col_widths is None else \
         [w / sum(col_widths) * (1 - 2 * _AXES_PAD) for w in col_widths]
-    t = ax.table(cellText=rows or [["–"] * len(header)], colLabels=header, loc="upper left", cellLoc="center",
-                 colLoc="center", colWidths=widths)
-    t.auto_set_font_size(False)
-    t.set_fontsize(fontsize)
-    t.scale(1.0, row_scale)
-    for (r, _c), cell in t.get_celld().items():
-        cell.set_linewidth(0.3)
-        if r == 0:
-            cell.set_facecolor("0.9")
     fig = ax.figure
+    height = _ROW_PT / 72.0 * fig.dpi / ax.bbox.height * row_scale
+    texts = [list(map(str, header))] + [list(map(str, r)) for r in (rows or [["–"] * len(header)])]
+    t = CellTable(ax, texts, widths, height, fontsize)
     renderer = fig.canvas.get_renderer()
-    size = fontsize
-    while size > 5 and _overflowing_cells(t, renderer):
-        size -= 0.5
-        t.set_fontsize(size)
+    cells, limits = _measured(t, renderer)
+    t.set_fontsize(_fit(cells, limits, fontsize, renderer))
+    ax.add_artist(t)
     return t
 
 
-def _overflowing_cells(t, renderer) -> list[tuple[int, int]]:
-    t.get_window_extent(renderer)  # lays the cells out
-    out = []
-    for key, cell in t.get_celld().items():
-        text = cell.get_text()
-        if not text.get_text().strip():
-            continue
-        if text.get_window_extent(renderer).width > cell.get_window_extent(renderer).width - 1.0:
-            out.append(key)
-    return out
+def _measured(t: CellTable, renderer) -> tuple[list[TableCell], list[float]]:
+    """The cells holding text, and the widest text each holds and still fits [px]."""
+    cells = [c for c in t.get_celld().values() if c.get_text().get_text().strip()]
+    return cells, [c.get_window_extent(renderer).width - _FIT_SLACK_PX for c in cells]
 
 
 def _inside_other(ax, axes) -> bool:
@@ -103,8 +221,6 @@ def layout_problems(fig, margin_mm: float = MARGIN_MM) -> list[str]:
     """What is wrong with a page's layout: each text outside the margins, each page-level text (title,
     subtitle, caption, footer) overlapping another or an axes' drawn area, each table cell whose text
     overflows it, each table running into the footer.  Empty when the page is clean."""
-    from matplotlib.table import Table
-
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     W, H = fig.bbox.width, fig.bbox.height
@@ -131,9 +247,11 @@ def layout_problems(fig, margin_mm: float = MARGIN_MM) -> list[str]:
         for other, ob in texts[i + 1:] + boxes:
             if ob is not None and b.overlaps(ob):
                 problems.append(f"{name} overlaps {other}")
-    for tab in fig.findobj(Table):
-        for key in _overflowing_cells(tab, renderer):
-            problems.append(f"text overflows its table cell {key}: {tab.get_celld()[key].get_text().get_text()[:40]!r}")
+    for tab in fig.findobj(CellTable):
+        cells, limits = _measured(tab, renderer)
+        keys = {id(c): k for k, c in tab.get_celld().items()}
+        for c in _overflowing(cells, limits, renderer):
+            problems.append(f"text overflows its table cell {keys[id(c)]}: {c.get_text().get_text()[:40]!r}")
         if tab.get_window_extent(renderer).y0 < FOOTER_TOP * H - 1:
             problems.append("a table runs into the footer")
     return problems
