@@ -54,9 +54,6 @@ _ROW_PT = 12.0
 _MIN_FONT, _FONT_STEP = 5.0, 0.5
 #: a cell's text fits when it is this much narrower than the cell [px at the figure's dpi]
 _FIT_SLACK_PX = 1.0
-#: how far a text's measured width may stray from proportional to the font size (hinting) [px]: a size
-#: predicted to overflow by more than this is not tried
-_HINTING_PX = 2.0
 
 
 def _column_widths(rows: list[list[str]], header: list[str]) -> list[float]:
@@ -159,24 +156,43 @@ class CellTable(Artist):
         self.stale = False
 
 
-def _fit(cells: list[TableCell], limits: list[float], fontsize: float, renderer) -> float:
-    """The font size of the old shrink loop (``fontsize``, then 0.5-pt steps down, the first at which every
-    text is at most its cell's width less 1 px, or the first at or below 5 pt), from one measurement of each
-    text: widths scale with the size, so the sizes predicted to overflow by more than the hinting's few px
-    are skipped, and the loop's check runs from the first size left (once, unless hinting made it overflow)."""
+def _text_width(renderer, text: str, prop) -> float:
+    """The width of ``text`` in ``prop``'s font [px]: as ``Text.get_window_extent`` measures it (its widest
+    line), without laying a Text out."""
+    from matplotlib import cbook
+
+    return max(renderer.get_text_width_height_descent(line, prop, cbook.is_math_text(line))[0] if line else 0.0
+               for line in text.split("\n"))
+
+
+def _fit(texts: list[str], limits: list[float], fontsize: float, prop, renderer) -> float:
+    """The font size of the shrink loop: ``fontsize``, else the first of the 0.5-pt steps down at which every
+    text is at most its limit [px] wide, else the first step at or below 5 pt.
+
+    Every text is measured once at ``fontsize``.  Widths scale with the size only roughly (hinting snaps the
+    glyphs to pixels: up to ~10% narrower or wider at some sizes), so each smaller size is checked, but
+    its texts in the order of their predicted overflow: a size too large is refused at its first text (one
+    measurement), and only the size chosen measures them all (the one final check)."""
     steps = [fontsize]
     while steps[-1] > _MIN_FONT:
         steps.append(steps[-1] - _FONT_STEP)
-    widths = [c.get_text().get_window_extent(renderer).width for c in cells]
-    over = [max(w * s / fontsize - lim for w, lim in zip(widths, limits)) if cells else 0.0 for s in steps]
-    if over[0] <= 0:  # fits at the size asked for: measured already
+    sized = {}
+
+    def width(i: int, size: float) -> float:
+        key = (texts[i], size)
+        if key not in sized:
+            p = prop.copy()
+            p.set_size(size)
+            sized[key] = _text_width(renderer, texts[i], p)
+        return sized[key]
+
+    base = [width(i, fontsize) for i in range(len(texts))]
+    if all(w <= lim for w, lim in zip(base, limits)):
         return fontsize
-    k = next((k for k in range(1, len(steps)) if over[k] <= _HINTING_PX), len(steps) - 1)
-    for s in steps[k:-1]:
-        for c in cells:
-            c.get_text().set_fontsize(s)
-        if not _overflowing(cells, limits, renderer):
-            return s
+    for size in steps[1:-1]:
+        order = sorted(range(len(texts)), key=lambda i: limits[i] - base[i] * size / fontsize)
+        if all(width(i, size) <= limits[i] for i in order):
+            return size
     return steps[-1]
 
 
@@ -201,7 +217,9 @@ def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col
     t = CellTable(ax, texts, widths, height, fontsize)
     renderer = fig.canvas.get_renderer()
     cells, limits = _measured(t, renderer)
-    t.set_fontsize(_fit(cells, limits, fontsize, renderer))
+    if cells:
+        prop = cells[0].get_text().get_fontproperties()
+        t.set_fontsize(_fit([c.get_text().get_text() for c in cells], limits, fontsize, prop, renderer))
     ax.add_artist(t)
     return t
 

@@ -24,7 +24,7 @@ from mavctl.evidence import gather  # noqa: E402
 from mavctl.formatting import fmt_number  # noqa: E402
 from mavctl.provenance import PYTHON_API, cli_command_line, dependency_versions  # noqa: E402
 from mavctl.report import figures, render, write_report  # noqa: E402
-from mavctl.report_layout import MARGIN_MM, layout_problems, page, table  # noqa: E402
+from mavctl.report_layout import A4, MARGIN_MM, CellTable, layout_problems, page, table  # noqa: E402
 from mavctl.report_scenario_pages import scenario_size  # noqa: E402
 
 from conftest import ROOT, run_cli  # noqa: E402
@@ -161,6 +161,97 @@ def test_the_layout_checker_catches_a_subtitle_overlapping_a_table_title():
     problems = layout_problems(fig)
     plt.close(fig)
     assert any("overlaps axes" in p for p in problems), problems
+
+
+# -- tables: the font size of the old shrink loop, from one measurement ----------------------------
+
+def _old_loop_fontsize(rect, texts, widths, row_scale: float, fontsize: float) -> float:
+    """The font size the report's tables had before CellTable: matplotlib's Table, laid out and every
+    text measured again at each 0.5-pt step down from ``fontsize`` until each fits its cell less 1 px."""
+    fig = plt.figure(figsize=A4)
+    try:
+        ax = fig.add_axes(rect)
+        ax.axis("off")
+        t = ax.table(cellText=texts[1:], colLabels=texts[0], loc="upper left", cellLoc="center", colLoc="center",
+                     colWidths=widths)
+        t.auto_set_font_size(False)
+        t.set_fontsize(fontsize)
+        t.scale(1.0, row_scale)
+        renderer = fig.canvas.get_renderer()
+
+        def overflowing() -> bool:
+            t.get_window_extent(renderer)
+            return any(c.get_text().get_window_extent(renderer).width > c.get_window_extent(renderer).width - 1.0
+                       for c in t.get_celld().values() if c.get_text().get_text().strip())
+        size = fontsize
+        while size > 5 and overflowing():
+            size -= 0.5
+            t.set_fontsize(size)
+        return size
+    finally:
+        plt.close(fig)
+
+
+def _old_and_new_sizes(tab: CellTable) -> tuple[float, float]:
+    ax = tab.axes
+    cells = tab.get_celld()
+    rows, cols = max(cells)[0] + 1, max(cells)[1] + 1
+    texts = [[cells[i, j].get_text().get_text() for j in range(cols)] for i in range(rows)]
+    widths = [cells[0, j].box[2] for j in range(cols)]
+    row_scale = cells[0, 0].box[3] / (10 / 72.0 * ax.figure.dpi / ax.bbox.height * 1.2)
+    old = _old_loop_fontsize(ax.get_position().bounds, texts, widths, row_scale, tab.requested_fontsize)
+    return old, tab.get_fontsize()
+
+
+def test_table_font_size_is_the_old_shrink_loops_on_the_reports_tables(data):
+    """Every table of the report, and narrowed copies of them that must shrink by several steps: the font
+    size from one measurement and one check is the one the old loop (measure everything at every step)
+    chose, and the narrow copies do shrink (so the shrinking path is the one compared)."""
+    with matplotlib.rc_context({"figure.max_open_warning": 0}):
+        _compare_table_sizes(data)
+
+
+def _compare_table_sizes(data):
+    figs = figures(plt, data)
+    try:
+        tabs = [t for f in figs for t in f.findobj(CellTable)]
+        pairs = [_old_and_new_sizes(t) for t in tabs]
+        narrow = []
+        for tab, share in ((t, s) for t in tabs[::2] for s in (0.9, 0.78, 0.66)):
+            ax = tab.axes
+            x0, y0, w, h = ax.get_position().bounds
+            cells = tab.get_celld()
+            rows, cols = max(cells)[0] + 1, max(cells)[1] + 1
+            texts = [[cells[i, j].get_text().get_text() for j in range(cols)] for i in range(rows)]
+            fig = page(plt, "narrowed")
+            new = table(fig.add_axes([x0, y0, w * share, h]), texts[1:], texts[0], fontsize=tab.requested_fontsize,
+                        col_widths=[cells[0, j].box[2] for j in range(cols)])
+            narrow.append(_old_and_new_sizes(new))
+            plt.close(fig)
+    finally:
+        for f in figs:
+            plt.close(f)
+    assert len(tabs) >= 15
+    assert [new for _, new in pairs] == [old for old, _ in pairs]
+    assert [new for _, new in narrow] == [old for old, _ in narrow]
+    shrunk = [(old, t.requested_fontsize) for (old, _), t in zip(pairs, tabs) if old < t.requested_fontsize]
+    assert sum(new < 5.5 for new, _ in narrow) >= 3 and len({new for new, _ in narrow}) >= 5, (narrow, shrunk)
+
+
+def test_table_keeps_matplotlibs_layout_of_rows_and_columns():
+    """Rows of row_scale × 12 pt from 2% below the axes' top, columns from 2% in, the widths given (shares of
+    the 96% between): the geometry of matplotlib's ``ax.table(loc="upper left")``."""
+    fig = page(plt, "geometry")
+    ax = fig.add_axes([0.1, 0.3, 0.8, 0.4])
+    tab = table(ax, [["a", "b", "c"], ["d", "e", "f"]], ["x", "y", "z"], col_widths=[1, 2, 1], row_scale=1.1)
+    cells = tab.get_celld()
+    h_pt = 0.4 * A4[1] * 72
+    assert cells[0, 0].box[0] == pytest.approx(0.02) and cells[0, 0].box[1] + cells[0, 0].box[3] == pytest.approx(0.98)
+    assert [cells[0, j].box[2] for j in range(3)] == pytest.approx([0.24, 0.48, 0.24])
+    assert all(c.box[3] * h_pt == pytest.approx(13.2) for c in cells.values())
+    assert cells[2, 1].box[1] == pytest.approx(0.98 - 3 * 13.2 / h_pt)
+    assert sorted(cells) == [(i, j) for i in range(3) for j in range(3)]
+    plt.close(fig)
 
 
 # -- content ----------------------------------------------------------------------------------
