@@ -9,8 +9,11 @@ table cell — the report's layout test runs it on every page.
 
 from __future__ import annotations
 
+import functools
 import textwrap
 
+import matplotlib
+from matplotlib import cbook
 from matplotlib.artist import Artist
 
 A4 = (8.27, 11.69)  # [in]
@@ -156,16 +159,25 @@ class CellTable(Artist):
         self.stale = False
 
 
-def _text_width(renderer, text: str, prop) -> float:
-    """The width of ``text`` in ``prop``'s font [px]: as ``Text.get_window_extent`` measures it (its widest
-    line), without laying a Text out."""
-    from matplotlib import cbook
+@functools.lru_cache(maxsize=4)
+def _measuring_renderer(dpi: float):
+    """An Agg renderer of one pixel at ``dpi``: what a figure's canvas measures text with, without its page buffer."""
+    from matplotlib.backends.backend_agg import RendererAgg
 
+    return RendererAgg(1, 1, dpi)
+
+
+@functools.lru_cache(maxsize=16384)
+def _text_width(text: str, prop, dpi: float, hinting: tuple) -> float:
+    """The width of ``text`` in the font ``prop`` (not to be changed after) at ``dpi`` [px]: as the figure's
+    Agg canvas measures it for ``Text.get_window_extent`` (its widest line), without laying a Text out.
+    ``hinting``: the rc settings the measurement depends on (a key of the cache)."""
+    renderer = _measuring_renderer(dpi)
     return max(renderer.get_text_width_height_descent(line, prop, cbook.is_math_text(line))[0] if line else 0.0
                for line in text.split("\n"))
 
 
-def _fit(texts: list[str], limits: list[float], fontsize: float, prop, renderer) -> float:
+def _fit(texts: list[str], limits: list[float], fontsize: float, prop, dpi: float) -> float:
     """The font size of the shrink loop: ``fontsize``, else the first of the 0.5-pt steps down at which every
     text is at most its limit [px] wide, else the first step at or below 5 pt.
 
@@ -176,15 +188,14 @@ def _fit(texts: list[str], limits: list[float], fontsize: float, prop, renderer)
     steps = [fontsize]
     while steps[-1] > _MIN_FONT:
         steps.append(steps[-1] - _FONT_STEP)
-    sized = {}
+    hinting = tuple(matplotlib.rcParams[k] for k in ("text.hinting", "text.hinting_factor", "text.kerning_factor"))
+    props = {}
 
     def width(i: int, size: float) -> float:
-        key = (texts[i], size)
-        if key not in sized:
-            p = prop.copy()
-            p.set_size(size)
-            sized[key] = _text_width(renderer, texts[i], p)
-        return sized[key]
+        if size not in props:
+            props[size] = prop.copy()
+            props[size].set_size(size)
+        return _text_width(texts[i], props[size], dpi, hinting)
 
     base = [width(i, fontsize) for i in range(len(texts))]
     if all(w <= lim for w, lim in zip(base, limits)):
@@ -207,6 +218,8 @@ def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col
     Laid out as matplotlib's ``ax.table(loc="upper left")`` would (rows ``row_scale`` × 12 pt), drawn as a
     :class:`CellTable`."""
     ax.axis("off")
+    ax.xaxis.set_visible(False)  # nor are its ticks computed (the title's placement asks for them)
+    ax.yaxis.set_visible(False)
     if title:
         ax.set_title(title, fontsize=9.5, loc="left", weight="bold")
     widths = _column_widths(rows, header) if col_widths is None else \
@@ -215,19 +228,18 @@ def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col
     height = _ROW_PT / 72.0 * fig.dpi / ax.bbox.height * row_scale
     texts = [list(map(str, header))] + [list(map(str, r)) for r in (rows or [["–"] * len(header)])]
     t = CellTable(ax, texts, widths, height, fontsize)
-    renderer = fig.canvas.get_renderer()
-    cells, limits = _measured(t, renderer)
+    cells, limits = _measured(t)
     if cells:
         prop = cells[0].get_text().get_fontproperties()
-        t.set_fontsize(_fit([c.get_text().get_text() for c in cells], limits, fontsize, prop, renderer))
+        t.set_fontsize(_fit([c.get_text().get_text() for c in cells], limits, fontsize, prop, fig.dpi))
     ax.add_artist(t)
     return t
 
 
-def _measured(t: CellTable, renderer) -> tuple[list[TableCell], list[float]]:
+def _measured(t: CellTable) -> tuple[list[TableCell], list[float]]:
     """The cells holding text, and the widest text each holds and still fits [px]."""
     cells = [c for c in t.get_celld().values() if c.get_text().get_text().strip()]
-    return cells, [c.get_window_extent(renderer).width - _FIT_SLACK_PX for c in cells]
+    return cells, [c.get_window_extent().width - _FIT_SLACK_PX for c in cells]
 
 
 def _inside_other(ax, axes) -> bool:
@@ -266,7 +278,7 @@ def layout_problems(fig, margin_mm: float = MARGIN_MM) -> list[str]:
             if ob is not None and b.overlaps(ob):
                 problems.append(f"{name} overlaps {other}")
     for tab in fig.findobj(CellTable):
-        cells, limits = _measured(tab, renderer)
+        cells, limits = _measured(tab)
         keys = {id(c): k for k, c in tab.get_celld().items()}
         for c in _overflowing(cells, limits, renderer):
             problems.append(f"text overflows its table cell {keys[id(c)]}: {c.get_text().get_text()[:40]!r}")
