@@ -2,7 +2,9 @@
 
 Every page is an A4 figure with a bold title (the section it belongs to) and an optional grey
 subtitle; content starts below :data:`CONTENT_TOP`.  :func:`table` sizes its columns from
-their text and shrinks the font until the table fits its axes' width.  :func:`layout_problems`
+their text and shrinks the font until the table fits its axes' width; it draws a
+:class:`CellTable` (matplotlib's table layout, a few artists instead of a patch and a text per
+cell).  :func:`layout_problems`
 reports every text that falls outside the page margins (:data:`MARGIN_MM`) or overflows its
 table cell — the report's layout test runs it on every page.
 """
