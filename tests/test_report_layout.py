@@ -238,6 +238,14 @@ def _compare_table_sizes(data):
     assert sum(new < 5.5 for new, _ in narrow) >= 3 and len({new for new, _ in narrow}) >= 5, (narrow, shrunk)
 
 
+def test_the_layout_checker_catches_a_table_running_into_the_footer():
+    fig = page(plt, "A page")
+    table(fig.add_axes([0.07, 0.06, 0.86, 0.1]), [[str(i), "x"] for i in range(8)], ["n", "value"])
+    problems = layout_problems(fig)
+    plt.close(fig)
+    assert "a table runs into the footer" in problems, problems
+
+
 def test_table_keeps_matplotlibs_layout_of_rows_and_columns():
     """Rows of row_scale × 12 pt from 2% below the axes' top, columns from 2% in, the widths given (shares of
     the 96% between): the geometry of matplotlib's ``ax.table(loc="upper left")``."""
