@@ -15,7 +15,7 @@ import numpy as np
 from ...errors import ArgumentError, SpecFileError
 from ...plant import Plant
 from ...signals import STATES
-from ..base import INTEGRATED, Controller, Design, augment_with_integrators, bryson_weights
+from ..base import INTEGRATED, STATE_LIMIT, Controller, Design, augment_with_integrators, bryson_weights
 from ..lqr import lqr_gain
 from ..spec import ControllerSpec, NMPCOptions
 from .ocp import OCP, SQP_BUDGET, build_ocp
@@ -67,13 +67,14 @@ class NMPCDesign(Design):
 
 @dataclass(frozen=True)
 class _Solve:
-    """One NLP solve: the input [SI] (clipped), whether the solution was used, status, iterations."""
+    """One NLP solve: the input [SI] (clipped), whether the solution was used, status, iterations, and
+    the solution (w, λ_x, λ_g): DMs from sqpmethod, numpy arrays from the direct real-time iteration."""
 
     u: np.ndarray
     ok: bool
     status: str
     iterations: int | None
-    solution: Any
+    solution: tuple | None
 
 
 @dataclass(init=False, eq=False)
@@ -84,6 +85,8 @@ class NMPCController(Controller):
     warm_start : bool — shift the previous solution (False: cold start every sample)
     preview : bool — use the future reference over the horizon (True: :attr:`preview_samples` is
         the horizon; False: the current point only)
+    direct : bool — solve with the OCP's direct real-time iteration where it has one
+        (:attr:`OCP.rti`: sqpmethod's one iteration, ~2.5× cheaper); False: sqpmethod itself
     solves, fallbacks : int; last_status : str | None; last_iterations : int | None;
     last_solve_time : float [s] — since :meth:`reset` (also in ``info``)
     """
@@ -91,6 +94,7 @@ class NMPCController(Controller):
     design: NMPCDesign
     warm_start: bool = True
     preview: bool = True
+    direct: bool = True
     design_type = NMPCDesign
 
     @property
@@ -123,8 +127,8 @@ class NMPCController(Controller):
         return self._u_prev.copy()
 
     def _parameters(self, x: np.ndarray, reference: np.ndarray | None, xi: np.ndarray, u_prev: np.ndarray,
-                    preview: np.ndarray | None = None):
-        """(error ẽ, the OCP's parameter vector p as a DM) at state ``x`` with integrators ``xi``;
+                    preview: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(error ẽ, the OCP's parameter vector p, numpy) at state ``x`` with integrators ``xi``;
         with ``preview`` (N', 12) the per-stage references of :attr:`NMPCDesign.preview_ocp`."""
         e = self._augmented_error(x, reference, xi)   # refuses a non-finite or huge state
         x = np.asarray(x, dtype=float)
@@ -137,13 +141,13 @@ class NMPCController(Controller):
             if ahead.ndim != 2 or ahead.shape[1] != N_STATES or len(ahead) == 0:
                 raise ArgumentError(f"controller {self.name!r}: preview must have shape (samples, {N_STATES}), "
                                     f"got {ahead.shape}")
-            for row in ahead:
-                self._checked("preview reference", row)
+            if not (np.isfinite(ahead).all() and np.all(np.abs(ahead) <= STATE_LIMIT * self._state_scales)):
+                for row in ahead:                 # the first bad row, in the base class's words
+                    self._checked("preview reference", row)
             refs = np.vstack([ref, ahead[np.minimum(np.arange(self.horizon), len(ahead) - 1)]])
             refs[:, _IPSI] = ref[_IPSI] + np.unwrap(refs[:, _IPSI]) - np.unwrap(refs[:, _IPSI])[0]
         xa = np.concatenate([x] + ([xi] if self.integral else []) + ([u_prev] if ocp.rate_limits else []))
-        # only p is converted to a DM: the warm start stays a DM from one solve to the next
-        return e, ca.DM(np.concatenate([xa / ocp.x_scale, (refs / ocp.x_scale[:N_STATES]).ravel()]).tolist())
+        return e, np.concatenate([xa / ocp.x_scale, (refs / ocp.x_scale[:N_STATES]).ravel()])
 
     def step(self, x: np.ndarray, reference: np.ndarray | None = None, *,
              preview: np.ndarray | None = None) -> np.ndarray:
@@ -167,34 +171,41 @@ class NMPCController(Controller):
             self.fallbacks += 1
             self._count_fallback(f"LQR ({s.status})")
         elif self.warm_start:
-            self._w, self._lam_x, self._lam_g = ocp.shift(s.solution["x"], s.solution["lam_x"], s.solution["lam_g"], p)
+            self._w, self._lam_x, self._lam_g = self._shifted(ocp, s.solution, p)
         self._u_prev = s.u
         self.solves += 1
         self.last_status = s.status
         self._advance_integrators(e, s.u)
         return s.u
 
-    def _solve(self, p, e: np.ndarray, start: tuple | None, u_prev: np.ndarray, ocp: OCP | None = None) -> _Solve:
+    def _uses_rti(self, ocp: OCP) -> bool:
+        return self.direct and ocp.rti is not None
+
+    def _shifted(self, ocp: OCP, solution: tuple, p: np.ndarray) -> tuple:
+        """The warm start of the next sample: ``solution`` shifted by one stage (numpy for the direct
+        real-time iteration, DMs for sqpmethod: each path keeps its own kind of arrays)."""
+        if self._uses_rti(ocp):
+            return tuple(ocp.numeric_shift(*(_array(v) for v in solution), p))
+        return ocp.shift(*solution, ca.DM(p))
+
+    def _solve(self, p: np.ndarray, e: np.ndarray, start: tuple | None, u_prev: np.ndarray,
+               ocp: OCP | None = None) -> _Solve:
         """One NLP solve of ``ocp`` (default: the design's, without preview) from ``start`` (w, λ_x, λ_g;
         None: the cold start); no state changes.  A failed solve gives the LQR law; the input is
         clipped to the input (and rate) limits.  Both OCPs have the same variables: warm starts carry over."""
         ocp = self.design.ocp if ocp is None else ocp
-        if start is None:
-            start = (ocp.cold_start(p), ca.DM.zeros(ocp.n_w), ca.DM.zeros(ocp.n_g))
         status, ok, iterations, sol, u = "exception", False, None, None, None
+        direct = self._uses_rti(ocp)
+        if direct:
+            ocp.rti.build()          # once per OCP; outside the try: a build error is not a failed solve
         try:
-            sol = ocp.solver.call({"x0": start[0], "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "lbg": ocp.lbg,
-                                   "ubg": ocp.ubg, "lam_x0": start[1], "lam_g0": start[2]})
-            stats = ocp.solver.stats()
-            status = str(stats.get("return_status"))
-            w = sol["x"]
-            u = np.array(w[ocp.u0].nonzeros()) * ocp.u_scale
-            ok = bool(stats.get("success")) or (ocp.solver_name == "sqpmethod" and status in SQP_BUDGET)
+            status, ok, iterations, sol = (_rti_solve if direct else _sqpmethod_solve)(ocp, p, start)
+            w = _array(sol[0])
+            u = w[ocp.u0] * ocp.u_scale
             lim = self.plant.limits
             slack = 1e-6 * (lim.upper - lim.lower)
-            ok = (ok and math.isfinite(float(ca.sum1(w))) and bool(np.all(u >= lim.lower - slack))
+            ok = (ok and math.isfinite(float(np.sum(w))) and bool(np.all(u >= lim.lower - slack))
                   and bool(np.all(u <= lim.upper + slack)))
-            iterations = int(stats.get("iter_count", -1))
         except RuntimeError as exc:  # a solver plugin raised: treat as a failed solve
             status = f"exception: {str(exc).strip().splitlines()[-1][:200]}"
         if not ok:
@@ -235,8 +246,9 @@ class NMPCController(Controller):
                              outputs=list(self.inputs), states=states, dt=self.dt, name=f"{self.name}[law]")
 
 
-def design_nmpc(plant: Plant, spec: ControllerSpec, *, warm_start: bool = True) -> NMPCController:
-    """An NMPC controller on ``plant`` (its vehicle, trim, inputs and limits) from the spec's ``[nmpc]``.
+def design_nmpc(plant: Plant, spec: ControllerSpec, *, warm_start: bool = True, direct: bool = True) -> NMPCController:
+    """An NMPC controller on ``plant`` (its vehicle, trim, inputs and limits) from the spec's ``[nmpc]``
+    (``warm_start``, ``direct``: see :class:`NMPCController`).
 
     ``K`` and ``closed_loop_eigenvalues`` are those of the discrete LQR of the linearized
     prediction model (z-plane) with the same Q, R — the NMPC's law near hover.
@@ -257,4 +269,32 @@ def design_nmpc(plant: Plant, spec: ControllerSpec, *, warm_start: bool = True) 
                         closed_loop_eigenvalues=lq.eigenvalues, integral=integral, prediction=pm, A=A, B=B,
                         Q=Q, R=R, P=lq.S, ocp=ocp, options=spec.nmpc, riccati_residual=lq.riccati_residual(),
                         preview_ocp=preview_ocp)
-    return NMPCController(design, warm_start=warm_start)
+    return NMPCController(design, warm_start=warm_start, direct=direct)
+
+
+def _array(v) -> np.ndarray:
+    """A vector as a 1-D numpy array (a DM's nonzeros; a numpy array as it is)."""
+    return np.array(v.nonzeros()) if isinstance(v, ca.DM) else np.asarray(v, dtype=float)
+
+
+def _sqpmethod_solve(ocp: OCP, p: np.ndarray, start: tuple | None) -> tuple[str, bool, int, tuple]:
+    """(status, usable, iterations, (w, λ_x, λ_g) as DMs) of the OCP's nlpsol from ``start`` (None: cold).
+    Usable: the solver's success, or — sqpmethod — its iteration budget (:data:`SQP_BUDGET`)."""
+    p = ca.DM(p)
+    if start is None:
+        start = (ocp.cold_start(p), ca.DM.zeros(ocp.n_w), ca.DM.zeros(ocp.n_g))
+    start = tuple(v if isinstance(v, ca.DM) else ca.DM(v) for v in start)
+    sol = ocp.solver.call({"x0": start[0], "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "lbg": ocp.lbg,
+                           "ubg": ocp.ubg, "lam_x0": start[1], "lam_g0": start[2]})
+    stats = ocp.solver.stats()
+    status = str(stats.get("return_status"))
+    ok = bool(stats.get("success")) or (ocp.solver_name == "sqpmethod" and status in SQP_BUDGET)
+    return status, ok, int(stats.get("iter_count", -1)), (sol["x"], sol["lam_x"], sol["lam_g"])
+
+
+def _rti_solve(ocp: OCP, p: np.ndarray, start: tuple | None) -> tuple[str, bool, int, tuple]:
+    """The same from the OCP's direct real-time iteration (numpy arrays)."""
+    if start is None:
+        start = (ocp.numeric_cold_start(p)[0], np.zeros(ocp.n_w), np.zeros(ocp.n_g))
+    r = ocp.rti.solve(*(_array(v) for v in start), p)
+    return r.status, r.success or r.status in SQP_BUDGET, r.iterations, (r.w, r.lam_x, r.lam_g)

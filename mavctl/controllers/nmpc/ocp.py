@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import warnings
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
@@ -15,9 +16,11 @@ from ...errors import SpecFileError
 from ...frames import to_heading_frame
 from ...plant import Plant
 from ...signals import STATES
+from ...simulators import numeric
 from ..base import INTEGRATED
 from ..spec import NMPCOptions
 from .prediction import BOUNDED, N_STATES, PredictionModel
+from .rti import RealTimeIteration
 
 SOLVERS: tuple[str, ...] = ("sqpmethod", "ipopt", "fatrop")
 QP_SOLVERS: tuple[str, ...] = ("qrqp", "hpipm", "osqp")
@@ -44,6 +47,9 @@ class OCP:
     n_w, n_g : numbers of variables and constraints;  rate_limits : previous input carried
     jit : compiled;  jit_error : why compiling failed (None: it did not, or was not asked for)
     references : how many reference states p carries: 1 (held over the horizon) or N + 1 (preview)
+    rti : the direct real-time iteration (:class:`~.rti.RealTimeIteration`: sqpmethod's one
+        iteration without sqpmethod) when the options are the real-time iteration with the
+        Gauss–Newton Hessian (:func:`direct_rti`), else None;  ``solver`` is sqpmethod in any case
     """
 
     solver: ca.Function
@@ -63,6 +69,17 @@ class OCP:
     jit: bool
     jit_error: str | None = None
     references: int = 1
+    rti: RealTimeIteration | None = None
+
+    @cached_property
+    def numeric_cold_start(self):
+        """:attr:`cold_start` on numpy arrays (:func:`mavctl.simulators.numeric`): ``(p) -> [w]``."""
+        return numeric(self.cold_start)
+
+    @cached_property
+    def numeric_shift(self):
+        """:attr:`shift` on numpy arrays: ``(w, lam_x, lam_g, p) -> [w, lam_x, lam_g]``."""
+        return numeric(self.shift)
 
 
 @dataclass(frozen=True, eq=False)
@@ -350,6 +367,13 @@ def _warm_start_functions(sc: _Scaled, t: _Transcription, Fs, p, x0, refs, refs_
     return cold, shifter
 
 
+def direct_rti(opts: NMPCOptions) -> bool:
+    """Whether ``opts`` ask for what :class:`~.rti.RealTimeIteration` computes: sqpmethod, one
+    iteration, the Gauss–Newton Hessian, no JIT (the compiled sqpmethod is kept as asked)."""
+    return (opts.solver == "sqpmethod" and int(opts.max_iterations) == 1 and opts.hessian == "gauss-newton"
+            and not opts.jit)
+
+
 def check_solver(opts: NMPCOptions, path: str | None) -> None:
     """SpecFileError unless the installed CasADi has the solver (and QP solver) ``opts`` asks for."""
     name = opts.solver
@@ -380,8 +404,12 @@ def build_ocp(plant: Plant, opts: NMPCOptions, pm: PredictionModel, Q: np.ndarra
     wv = ca.vertcat(*t.w)
     gv = ca.vertcat(*t.g)
     nlp = {"x": wv, "p": p, "f": t.f, "g": gv}
-    solver, jit, jit_error = _nlp_solver(opts, nlp, _solver_options(sc, opts, t, wv, p))
+    solver_opts = _solver_options(sc, opts, t, wv, p)
+    solver, jit, jit_error = _nlp_solver(opts, nlp, solver_opts)
     cold, shifter = _warm_start_functions(sc, t, Fs, p, x0, refs, refs_aug)
+    rti = (RealTimeIteration(wv, p, t.f, gv, t.lbx, t.ubx, t.lbg, t.ubg, opts.qpsol, solver_opts["qpsol_options"],
+                             float(opts.tolerance)) if direct_rti(opts) else None)
     return OCP(solver=solver, solver_name=opts.solver, lbx=ca.DM(t.lbx), ubx=ca.DM(t.ubx), lbg=ca.DM(t.lbg),
                ubg=ca.DM(t.ubg), x_scale=sc.sx, u_scale=sc.su, u0=t.idx_u[0], cold_start=cold, shift=shifter,
-               n_w=t.n_w, n_g=t.n_g, rate_limits=bool(sc.n_rate), jit=jit, jit_error=jit_error, references=n_refs)
+               n_w=t.n_w, n_g=t.n_g, rate_limits=bool(sc.n_rate), jit=jit, jit_error=jit_error, references=n_refs,
+               rti=rti)
