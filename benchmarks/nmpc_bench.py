@@ -64,7 +64,7 @@ except ImportError:  # run from a source checkout without installing
 from mavctl.controllers import design  # noqa: E402
 from mavctl.controllers.base import bryson_weights  # noqa: E402
 from mavctl.controllers.lqr import lqr_gain  # noqa: E402
-from mavctl.controllers.nmpc import averaged_wrench, prediction_model, quadratic_wrench  # noqa: E402
+from mavctl.controllers.nmpc import NMPCController, averaged_wrench, prediction_model, quadratic_wrench  # noqa: E402
 from mavctl.controllers.spec import ControllerSpec, load_spec  # noqa: E402
 from mavctl.dynamics import AveragedDynamics  # noqa: E402
 from mavctl.linear import submatrix  # noqa: E402
@@ -122,7 +122,7 @@ def _run(controller, plant: Plant, beats: int) -> tuple[list[float], list[float]
 
 def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = "nmpc",
                overrides: dict[str, Any] | None = None, beats: int = 150,
-               plants: dict[str, Plant] | None = None) -> dict[str, Any]:
+               plants: dict[str, Plant] | None = None, direct: bool = True) -> dict[str, Any]:
     """Time the NMPC's ``step()`` in closed loop; the numbers benchmarks/mpc.py prints.
 
     Parameters
@@ -132,6 +132,8 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
     overrides : dict, optional — entries replacing the spec's ``[nmpc]`` ones (e.g. {"jit": True})
     beats : closed-loop wingbeats per vehicle
     plants : dict, optional — prebuilt plants by vehicle name
+    direct : the direct real-time iteration where the spec allows it (False: sqpmethod itself,
+        ``NMPCController(direct=False)``)
 
     Returns
     -------
@@ -147,7 +149,7 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
     all_steps, all_solves, per, fallbacks = [], [], {}, 0
     for name in species:
         plant = (plants or {}).get(name) or build_plant(name, method=s.design_model)
-        c = design(plant, s)
+        c = NMPCController(design(plant, s).design, direct=direct)
         _run(c, plant, min(beats, 20))           # untimed warm-up
         steps, solves, x = _run(c, plant, beats)
         fallbacks += c.fallbacks
@@ -159,12 +161,30 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
                      "p99_wingbeats": float(np.percentile(st, 99) / FRUIT_FLY_WINGBEAT),
                      "fallbacks": int(c.fallbacks), "final_state_max": float(np.abs(x).max())}
     st = np.array(all_steps)
-    return {"controller": s.name, "settings": dataclasses.asdict(s.nmpc), "steps": int(st.size),
+    return {"controller": s.name, "settings": dataclasses.asdict(s.nmpc), "direct": bool(direct), "steps": int(st.size),
             "fallbacks": int(fallbacks),
             "median_s": float(np.median(st)), "p99_s": float(np.percentile(st, 99)), "max_s": float(st.max()),
             "median_wingbeats": float(np.median(st) / FRUIT_FLY_WINGBEAT),
             "p99_wingbeats": float(np.percentile(st, 99) / FRUIT_FLY_WINGBEAT),
             "solver_median_s": float(np.median(all_solves)), "per_species": per}
+
+
+def compare_paths(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = "nmpc", beats: int = 150,
+                  repeats: int = 3, plants: dict[str, Plant] | None = None) -> dict[str, Any]:
+    """The direct real-time iteration against sqpmethod (before, ``direct=False``), the same run:
+    ``repeats`` alternating rounds of :func:`bench_nmpc`; per path the medians and p99s of the rounds
+    and their median; ``speedup`` = sqpmethod's median ÷ the direct one's (of the round medians)."""
+    rounds: dict[str, list[dict[str, Any]]] = {"sqpmethod": [], "direct": []}
+    for _ in range(repeats):
+        for label, direct in (("sqpmethod", False), ("direct", True)):
+            rounds[label].append(bench_nmpc(species, spec, beats=beats, plants=plants, direct=direct))
+    out: dict[str, Any] = {}
+    for label, rs in rounds.items():
+        med = [r["median_s"] for r in rs]
+        out[label] = {"median_s": float(np.median(med)), "p99_s": float(np.median([r["p99_s"] for r in rs])),
+                      "round_medians_s": med, "fallbacks": [r["fallbacks"] for r in rs]}
+    out["speedup"] = out["sqpmethod"]["median_s"] / out["direct"]["median_s"]
+    return out
 
 
 # -- prediction-model accuracy --------------------------------------------------------------
@@ -311,6 +331,8 @@ def main(argv=None) -> int:
     ap.add_argument("--species", default=",".join(SPECIES), help="comma-separated vehicles")
     ap.add_argument("--beats", type=int, default=150, help="closed-loop wingbeats per vehicle")
     ap.add_argument("--jit", action="store_true", help="also time the spec with jit = true")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="alternating rounds of sqpmethod (before) and the direct real-time iteration (after)")
     ap.add_argument("--compare", action="store_true", help="time the solver variants (fruit fly)")
     ap.add_argument("--accuracy", action="store_true", help="print the prediction-model accuracy study")
     ap.add_argument("--modes", action="store_true", help="print the closed-loop poles replacing modes 2 and 5")
@@ -325,6 +347,14 @@ def main(argv=None) -> int:
 
     print(f"NMPC step() time, closed loop from phi_b = theta_b = 0.1 rad, {args.beats} beats per vehicle; "
           f"one fruit-fly wingbeat = {FRUIT_FLY_WINGBEAT * 1e3:.3f} ms")
+    if args.repeats > 0:
+        cmp = compare_paths(species, args.spec, args.beats, args.repeats, plants)
+        for label in ("sqpmethod", "direct"):
+            c = cmp[label]
+            print(f"{label + (' (before)' if label == 'sqpmethod' else ' RTI (after)'):34s} median "
+                  f"{c['median_s'] * 1e3:6.3f} ms   p99 {c['p99_s'] * 1e3:6.3f} ms   rounds "
+                  + " ".join(f"{m * 1e3:.3f}" for m in c["round_medians_s"]) + f"   fallbacks {c['fallbacks']}")
+        print(f"{'speed-up (median of round medians)':34s} {cmp['speedup']:.2f}x")
     r = bench_nmpc(species, args.spec, beats=args.beats, plants=plants)
     show(f"{args.spec} ({', '.join(species)})", r)
     for name, p in r["per_species"].items():

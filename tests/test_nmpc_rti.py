@@ -21,7 +21,7 @@ import pytest
 from mavctl.closed_loop import simulate
 from mavctl.controllers import design
 from mavctl.controllers.nmpc import NMPCController
-from mavctl.controllers.nmpc.ocp import direct_rti
+from mavctl.controllers.nmpc import direct_rti
 from mavctl.controllers.spec import load_spec
 from mavctl.scales import state_scales
 from mavctl.scenarios import load_scenarios

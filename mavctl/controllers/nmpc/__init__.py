@@ -82,9 +82,21 @@ installed CasADi is a :class:`~mavctl.errors.SpecFileError` naming it.
 positive definite (the objective is quadratic: this drops the constraint curvature);
 ``"exact"`` the Lagrangian's (sqpmethod regularises it).  ``max_iterations = 1`` with
 sqpmethod is the real-time iteration: one QP per sample and the full step (no line search).
+
+Direct real-time iteration (:mod:`.rti`, :attr:`OCP.rti`): for sqpmethod with one iteration,
+the Gauss–Newton Hessian and no JIT (the bundled ``controllers/nmpc.toml``, any qpsol) the
+controller computes sqpmethod's iterate itself — one SX function (built once per OCP, on the
+first step) gives the QP data at the warm start (H, ∇f, g, ∂g/∂w with fixed sparsity), one
+``conic`` of the same plugin and options solves the QP, then w = w₀ + Δw, λ = the QP's
+multipliers, and sqpmethod's convergence test and statuses (``Solve_Succeeded``,
+``Maximum_Iterations_Exceeded``, ``Non_Regular_Sensitivities``) — without sqpmethod's second
+Jacobian, its bookkeeping and the DM conversions.  The same inputs as sqpmethod's to round-off
+(tests/test_nmpc_rti.py: qrqp ≤ 1e-9, hpipm ≤ 1e-6 of the half range; equal statuses and
+fallbacks).  ``NMPCController(design, direct=False)`` keeps sqpmethod itself; ``OCP.solver``
+stays the sqpmethod the C export generates.
 Warm start: the previous primal and dual solution shifted by one sample, the LQR input
-of the predicted terminal state appended (kept as CasADi DMs: the numpy → DM conversion
-is slow); cold starts (first sample, after reset or a fallback) start
+of the predicted terminal state appended (numpy arrays through ``Function.buffer`` calls for
+the direct iteration; CasADi DMs for sqpmethod: the numpy → DM conversion is slow); cold starts (first sample, after reset or a fallback) start
 from the LQR closed-loop rollout of the prediction model.  ``jit = true`` compiles the
 NLP's functions with the C compiler (``compiler = "shell"``, -O1, cached
 per process by the problem's serialisation; without a working compiler a warning and the
@@ -101,14 +113,18 @@ counts ``solves`` and ``fallbacks`` and keeps ``last_status`` and ``last_iterati
 Speed: ``python benchmarks/nmpc_bench.py`` (figures in the README's speed section).
 
 Modules: :mod:`.prediction` (the prediction wrench and model), :mod:`.ocp` (the optimal
-control problem and its solver), :mod:`.controller` (the design and the runtime law).
+control problem, cold start and shift), :mod:`.solvers` (the NLP solver's options),
+:mod:`.rti` (the direct real-time iteration), :mod:`.controller` (the design and the runtime law).
 """
 
 from .controller import NMPCController, NMPCDesign, design_nmpc
 from .ocp import OCP, QP_SOLVERS, SOLVERS, SQP_BUDGET, build_ocp
 from .prediction import (BOUNDED, INTEGRATORS, WRENCH_MODELS, PredictionModel, QuadraticWrench, averaged_wrench,
                          prediction_model, quadratic_wrench, taylor_scales)
+from .rti import RealTimeIteration, RTIStep
+from .solvers import direct_rti
 
 __all__ = ["BOUNDED", "INTEGRATORS", "NMPCController", "NMPCDesign", "OCP", "PredictionModel", "QP_SOLVERS",
-           "QuadraticWrench", "SOLVERS", "SQP_BUDGET", "WRENCH_MODELS", "averaged_wrench", "build_ocp", "design_nmpc",
-           "prediction_model", "quadratic_wrench", "taylor_scales"]
+           "QuadraticWrench", "RTIStep", "RealTimeIteration", "SOLVERS", "SQP_BUDGET", "WRENCH_MODELS",
+           "averaged_wrench", "build_ocp", "design_nmpc", "direct_rti", "prediction_model", "quadratic_wrench",
+           "taylor_scales"]

@@ -3,8 +3,6 @@ cold start and warm-start shift (see :mod:`mavctl.controllers.nmpc`)."""
 
 from __future__ import annotations
 
-import hashlib
-import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -12,7 +10,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ...errors import SpecFileError
 from ...frames import to_heading_frame
 from ...plant import Plant
 from ...signals import STATES
@@ -21,6 +18,7 @@ from ..base import INTEGRATED
 from ..spec import NMPCOptions
 from .prediction import BOUNDED, N_STATES, PredictionModel
 from .rti import RealTimeIteration
+from .solvers import check_solver, direct_rti, nlp_solver, solver_options
 
 SOLVERS: tuple[str, ...] = ("sqpmethod", "ipopt", "fatrop")
 QP_SOLVERS: tuple[str, ...] = ("qrqp", "hpipm", "osqp")
@@ -106,9 +104,6 @@ class _Scaled:
     uhi: np.ndarray
     rate: np.ndarray
     dt: float
-
-
-_JIT_CACHE: dict[str, ca.Function] = {}
 
 
 def _scaled(plant: Plant, opts: NMPCOptions, pm: PredictionModel, Q, R, P, K) -> _Scaled:
@@ -227,82 +222,6 @@ def _transcribe(sc: _Scaled, Fs: ca.Function, x0, refs, refs_aug, psi0) -> _Tran
     return t
 
 
-def _quiet_options(name: str, opts: NMPCOptions, horizon: int, layout: dict, hess: ca.Function | None,
-                   hess_triu: ca.Function | None) -> dict[str, Any]:
-    it = int(opts.max_iterations)
-    tol = float(opts.tolerance)
-    out: dict[str, Any] = {"print_time": False, "error_on_fail": False, "show_eval_warnings": False}
-    if name == "sqpmethod":
-        qp = opts.qpsol
-        if qp == "qrqp":
-            qopts: dict[str, Any] = {"print_iter": False, "print_header": False, "print_info": False}
-        elif qp == "hpipm":
-            qopts = {"N": horizon, "nx": layout["nx"], "nu": layout["nu"] + [0], "ng": layout["ng"],
-                     "hpipm": {"mode": "speed_abs", "iter_max": 100}}
-        else:  # osqp
-            qopts = {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000, "polish": True},
-                     "warm_start_primal": True, "warm_start_dual": True}
-        qopts["error_on_fail"] = False
-        out.update(qpsol=qp, qpsol_options=qopts, max_iter=it, print_header=False, print_iteration=False,
-                   print_status=False, tol_pr=tol, tol_du=tol)
-        if it == 1:
-            out["max_iter_ls"] = 0   # real-time iteration: the full step
-        if hess is not None:
-            out["hess_lag"] = hess
-        else:
-            out["convexify_strategy"] = "regularize"
-    elif name == "ipopt":
-        out["ipopt"] = {"print_level": 0, "sb": "yes", "max_iter": it, "tol": tol, "acceptable_tol": 1e3 * tol,
-                        "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
-                        "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-4}
-        if hess_triu is not None:
-            out["hess_lag"] = hess_triu
-    else:  # fatrop
-        out.update(structure_detection="manual", N=horizon, nx=layout["nx"], nu=layout["nu"] + [0], ng=layout["ng"],
-                   fatrop={"print_level": 0, "max_iter": it, "tol": tol})
-    return out
-
-
-def _solver_options(sc: _Scaled, opts: NMPCOptions, t: _Transcription, wv, p) -> dict[str, Any]:
-    """The solver's options, with the Gauss–Newton Hessian of the objective unless exact is asked for."""
-    name = opts.solver
-    layout = {"nx": [0] + [sc.nx] * sc.N, "nu": [sc.m] + [sc.m + len(sc.att)] * (sc.N - 1),
-              "ng": [sc.n_rate] + [len(sc.att) + sc.n_rate] * (sc.N - 1) + [0]}
-    hess = hess_triu = None
-    if opts.hessian == "gauss-newton" and name != "fatrop":
-        lam_f = ca.SX.sym("lam_f")
-        lam_g = ca.SX.sym("lam_g", t.n_g)
-        Hf = ca.hessian(t.f, wv)[0]
-        hess = ca.Function("nlp_hess_l", [wv, p, lam_f, lam_g], [lam_f * Hf],
-                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-        hess_triu = ca.Function("nlp_hess_l", [wv, p, lam_f, lam_g], [lam_f * ca.triu(Hf)],
-                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    return _quiet_options(name, opts, sc.N, layout, hess, hess_triu)
-
-
-def _nlp_solver(opts: NMPCOptions, nlp: dict, solver_opts: dict) -> tuple[ca.Function, bool, str | None]:
-    """(solver, compiled, why compiling failed): JIT-compiled and cached per process when ``jit``."""
-    name = opts.solver
-    if opts.jit:
-        key = hashlib.sha1((ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]]).serialize() + name
-                            + repr(sorted(vars(opts).items()))).encode()).hexdigest()
-        solver = _JIT_CACHE.get(key)
-        if solver is not None:
-            return solver, True, None
-        jopts = dict(solver_opts, jit=True, compiler="shell", jit_temp_suffix=True,
-                     jit_options={"flags": ["-O1"], "verbose": False})
-        try:
-            solver = ca.nlpsol("nmpc", name, nlp, jopts)
-            _JIT_CACHE[key] = solver
-            return solver, True, None
-        except RuntimeError as exc:  # no compiler, compile error: fall back to the virtual machine
-            jit_error = str(exc).strip().splitlines()[-1][:300]
-            warnings.warn(f"NMPC: JIT compilation failed ({jit_error}); using CasADi's virtual machine",
-                          RuntimeWarning, stacklevel=4)
-            return ca.nlpsol("nmpc", name, nlp, solver_opts), False, jit_error
-    return ca.nlpsol("nmpc", name, nlp, solver_opts), False, None
-
-
 def _shift_maps(sc: _Scaled, t: _Transcription) -> tuple[np.ndarray, np.ndarray]:
     """Warm-start index maps of the variables and constraints: stage k <- stage k+1, the last repeated."""
     N = sc.N
@@ -367,23 +286,6 @@ def _warm_start_functions(sc: _Scaled, t: _Transcription, Fs, p, x0, refs, refs_
     return cold, shifter
 
 
-def direct_rti(opts: NMPCOptions) -> bool:
-    """Whether ``opts`` ask for what :class:`~.rti.RealTimeIteration` computes: sqpmethod, one
-    iteration, the Gauss–Newton Hessian, no JIT (the compiled sqpmethod is kept as asked)."""
-    return (opts.solver == "sqpmethod" and int(opts.max_iterations) == 1 and opts.hessian == "gauss-newton"
-            and not opts.jit)
-
-
-def check_solver(opts: NMPCOptions, path: str | None) -> None:
-    """SpecFileError unless the installed CasADi has the solver (and QP solver) ``opts`` asks for."""
-    name = opts.solver
-    if not ca.has_nlpsol(name):
-        raise SpecFileError(f"{path}: nmpc.solver: the installed CasADi {ca.__version__} has no {name!r} plugin")
-    if name == "sqpmethod" and not ca.has_conic(opts.qpsol):
-        raise SpecFileError(f"{path}: nmpc.qpsol: the installed CasADi {ca.__version__} has no "
-                            f"{opts.qpsol!r} QP plugin")
-
-
 def build_ocp(plant: Plant, opts: NMPCOptions, pm: PredictionModel, Q: np.ndarray, R: np.ndarray,
               P: np.ndarray, K: np.ndarray, path: str | None = None, preview: bool = False) -> OCP:
     """The OCP (see :mod:`mavctl.controllers.nmpc`) for weights Q, R, terminal P and LQR gain K (SI,
@@ -404,8 +306,8 @@ def build_ocp(plant: Plant, opts: NMPCOptions, pm: PredictionModel, Q: np.ndarra
     wv = ca.vertcat(*t.w)
     gv = ca.vertcat(*t.g)
     nlp = {"x": wv, "p": p, "f": t.f, "g": gv}
-    solver_opts = _solver_options(sc, opts, t, wv, p)
-    solver, jit, jit_error = _nlp_solver(opts, nlp, solver_opts)
+    solver_opts = solver_options(sc, opts, t, wv, p)
+    solver, jit, jit_error = nlp_solver(opts, nlp, solver_opts)
     cold, shifter = _warm_start_functions(sc, t, Fs, p, x0, refs, refs_aug)
     rti = (RealTimeIteration(wv, p, t.f, gv, t.lbx, t.ubx, t.lbg, t.ubg, opts.qpsol, solver_opts["qpsol_options"],
                              float(opts.tolerance)) if direct_rti(opts) else None)

@@ -6,7 +6,8 @@ What ``sqpmethod`` does with ``max_iter = 1``, ``max_iter_ls = 0`` (CasADi 3.6�
 ``Sqpmethod::solve``), and what :meth:`RealTimeIteration.solve` repeats:
 
 1. at the warm start w₀ (multipliers λ₀): f, ∇f, g and ∂g/∂w; a non-finite value is
-   ``Non_Regular_Sensitivities`` (no step);
+   ``Non_Regular_Sensitivities`` (no step; here a non-finite H too, which sqpmethod finds
+   after step 2 — H depends on the heading alone and is finite);
 2. converged already (primal violation of [w₀; g(w₀)] and ‖∇f + Jᵀλ_g + λ_x‖∞ both below
    ``tolerance``): ``Solve_Succeeded``, w₀ returned, 0 iterations;
 3. the QP  min ½ΔwᵀHΔw + ∇fᵀΔw,  lbx − w₀ ≤ Δw ≤ ubx − w₀,  lbg − g(w₀) ≤ JΔw ≤ ubg − g(w₀),
@@ -14,14 +15,18 @@ What ``sqpmethod`` does with ``max_iter = 1``, ``max_iter_ls = 0`` (CasADi 3.6�
    elastic mode goes on whatever the QP reports);
 4. the full step w₁ = w₀ + Δw, λ = the QP's multipliers (λ_x its ``lam_x``, λ_g its ``lam_a``);
 5. the convergence test at w₁: ``Solve_Succeeded`` when it passes, else
-   ``Maximum_Iterations_Exceeded``; a non-finite f or g at w₁ is ``Non_Regular_Sensitivities``.
+   ``Maximum_Iterations_Exceeded``; a non-finite f, g or ∇f + Jᵀλ_g at w₁ is
+   ``Non_Regular_Sensitivities`` (sqpmethod: f, ∇f, g or J).
 
-sqpmethod evaluates the whole Jacobian at w₁ for step 5; here f and g are evaluated there, and
-∇f and J only when the primal violation is below the tolerance (the dual test can then decide
-the status).  The one difference: a Jacobian at w₁ that is not finite where f and g are (an
-infinite derivative of a finite function, which the quadratic wrench and the rigid body do
-not have) would be Non_Regular_Sensitivities for sqpmethod and Maximum_Iterations_Exceeded
-here.  The QP solver is a ``conic`` of the same plugin with the same options as sqpmethod's.
+sqpmethod evaluates f, ∇f, g and the whole Jacobian at w₁ for step 5 (and, after it, the
+gradient in p for ``lam_p``, which the controller does not use); here f, g and ∇f + Jᵀλ_g are
+evaluated at w₁, the last by reverse mode, in the same call as the QP.  Non-finite values are
+found from sums (NaN and ±Inf propagate), not entry by entry: they differ only where finite
+entries sum beyond ~1e308, and where J(w₁) is not finite but f, g and Jᵀλ_g are (an infinite
+derivative of a finite function meeting a zero multiplier: the quadratic wrench and the rigid
+body have none), where sqpmethod would say ``Non_Regular_Sensitivities``.  The QP solver is a
+``conic`` of the same plugin with the same options as sqpmethod's, called with clean work
+arrays as sqpmethod's is (:func:`_fresh_call`).
 """
 
 from __future__ import annotations
