@@ -122,7 +122,8 @@ def _run(controller, plant: Plant, beats: int) -> tuple[list[float], list[float]
 
 def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = "nmpc",
                overrides: dict[str, Any] | None = None, beats: int = 150,
-               plants: dict[str, Plant] | None = None, direct: bool = True) -> dict[str, Any]:
+               plants: dict[str, Plant] | None = None, direct: bool = True,
+               designs: dict[str, Any] | None = None) -> dict[str, Any]:
     """Time the NMPC's ``step()`` in closed loop; the numbers benchmarks/mpc.py prints.
 
     Parameters
@@ -134,6 +135,7 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
     plants : dict, optional — prebuilt plants by vehicle name
     direct : the direct real-time iteration where the spec allows it (False: sqpmethod itself,
         ``NMPCController(direct=False)``)
+    designs : dict, optional — prebuilt NMPC designs by vehicle name (``overrides`` then unused)
 
     Returns
     -------
@@ -149,7 +151,8 @@ def bench_nmpc(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec = 
     all_steps, all_solves, per, fallbacks = [], [], {}, 0
     for name in species:
         plant = (plants or {}).get(name) or build_plant(name, method=s.design_model)
-        c = NMPCController(design(plant, s).design, direct=direct)
+        d = (designs or {}).get(name) or design(plant, s).design
+        c = NMPCController(d, direct=direct)
         _run(c, plant, min(beats, 20))           # untimed warm-up
         steps, solves, x = _run(c, plant, beats)
         fallbacks += c.fallbacks
@@ -175,9 +178,12 @@ def compare_paths(species: tuple[str, ...] = SPECIES, spec: str | ControllerSpec
     ``repeats`` alternating rounds of :func:`bench_nmpc`; per path the medians and p99s of the rounds
     and their median; ``speedup`` = sqpmethod's median ÷ the direct one's (of the round medians)."""
     rounds: dict[str, list[dict[str, Any]]] = {"sqpmethod": [], "direct": []}
+    s = load_spec(spec)
+    designs = {name: design((plants or {}).get(name) or build_plant(name, method=s.design_model), s).design
+               for name in species}
     for _ in range(repeats):
         for label, direct in (("sqpmethod", False), ("direct", True)):
-            rounds[label].append(bench_nmpc(species, spec, beats=beats, plants=plants, direct=direct))
+            rounds[label].append(bench_nmpc(species, s, beats=beats, plants=plants, direct=direct, designs=designs))
     out: dict[str, Any] = {}
     for label, rs in rounds.items():
         med = [r["median_s"] for r in rs]
