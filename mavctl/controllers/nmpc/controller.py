@@ -113,6 +113,9 @@ class NMPCController(Controller):
         super().reset()
         self._w = self._lam_x = self._lam_g = None
         self._u_prev = np.zeros(len(self.plant.inputs))
+        lim = self.plant.limits
+        slack = 1e-6 * (lim.upper - lim.lower)      # a solution's first input may pass a limit by this
+        self._usable = (lim.lower - slack, lim.upper + slack)
         self.last_solve_time = math.nan
         self.solves = self.fallbacks = 0
         self.last_status: str | None = None
@@ -200,12 +203,10 @@ class NMPCController(Controller):
             ocp.rti.build()          # once per OCP; outside the try: a build error is not a failed solve
         try:
             status, ok, iterations, sol = (_rti_solve if direct else _sqpmethod_solve)(ocp, p, start)
-            w = _array(sol[0])
+            w = sol[0] if isinstance(sol[0], np.ndarray) else _array(sol[0])
             u = w[ocp.u0] * ocp.u_scale
-            lim = self.plant.limits
-            slack = 1e-6 * (lim.upper - lim.lower)
-            ok = (ok and math.isfinite(float(np.sum(w))) and bool(np.all(u >= lim.lower - slack))
-                  and bool(np.all(u <= lim.upper + slack)))
+            lo, hi = self._usable
+            ok = ok and math.isfinite(float(w.sum())) and bool((u >= lo).all()) and bool((u <= hi).all())
         except RuntimeError as exc:  # a solver plugin raised: treat as a failed solve
             status = f"exception: {str(exc).strip().splitlines()[-1][:200]}"
         if not ok:
