@@ -164,16 +164,17 @@ def test_failed_solves_and_nan_match_sqpmethod(laws, qpsol):
 
 # -- the criterion fails for a law that is not sqpmethod's ------------------------------------
 
-def _tampered(monkeypatch, controller, change):
-    """Replace the compiled QP step of both OCPs of ``controller``'s design by ``change(step)``."""
-    for ocp in (controller.design.ocp, controller.design.preview_ocp):
-        compiled = ocp.rti._c
-        monkeypatch.setattr(compiled, "step", change(compiled.step))
-
-
 def test_the_criterion_fails_for_a_perturbed_hessian(laws, monkeypatch):
+    """The direct iteration rebuilt with H × (1 + 1e-6) (sqpmethod's QP unchanged)."""
+    import casadi
+
     direct, sqp = laws("fruit_fly", "qrqp")
-    _tampered(monkeypatch, direct, lambda step: lambda w, p, H, *rest: step(w, p, H * (1 + 1e-6), *rest))
+    hessian = casadi.hessian
+    for ocp in (direct.design.ocp, direct.design.preview_ocp):
+        monkeypatch.setattr(ocp.rti, "_built", None)
+        with monkeypatch.context() as m:
+            m.setattr(casadi, "hessian", lambda f, w: (hessian(f, w)[0] * (1 + 1e-6), None))
+            ocp.rti.build()
     b, _run = beside(laws, "fruit_fly", "qrqp", stronger("gust_side", 4, beats=30), "linear")
     assert max(b.du) > QRQP_BOUND
     with pytest.raises(AssertionError, match="inputs"):
@@ -183,15 +184,15 @@ def test_the_criterion_fails_for_a_perturbed_hessian(laws, monkeypatch):
 def test_the_criterion_fails_for_a_wrong_multiplier_sign(laws, monkeypatch):
     """λ_g with the wrong sign: the next sample's QP (convex, one solution) gives the same input,
     the multipliers tell it."""
-
-    def flipped(step):
+    def flipped(solve):
         def call(*args):
-            w, lam_x, lam_g, *tests = step(*args)
-            return [w, lam_x, -lam_g, *tests]
+            step = solve(*args)
+            return dataclasses.replace(step, lam_g=-step.lam_g)
         return call
 
     direct, sqp = laws("fruit_fly", "qrqp")
-    _tampered(monkeypatch, direct, flipped)
+    for ocp in (direct.design.ocp, direct.design.preview_ocp):
+        monkeypatch.setattr(ocp.rti, "solve", flipped(ocp.rti.solve))
     b, _run = beside(laws, "fruit_fly", "qrqp", SCENARIOS["mode2_pitch_oscillation"], "linear")
     assert max(b.dlam) > QRQP_BOUND
     with pytest.raises(AssertionError, match="multipliers"):

@@ -114,15 +114,17 @@ def _violation(z: ca.SX, lbz: np.ndarray, ubz: np.ndarray) -> ca.SX:
 class _Compiled:
     """The functions of one problem, built once.
 
-    ``data`` (w, p, λ_x, λ_g) -> ∇f, g, J, H at a point, and three numbers for sqpmethod's tests
-    there: the sum of f, ∇f, g, J and H (finite when they are), ``pr_inf`` and ``du_inf`` =
-    ‖∇f + Jᵀλ_g + λ_x‖∞;  ``step`` (w₀, p, H, ∇f, g, J, λ_x, λ_g) -> w₁, the QP's λ_x and λ_g, and the
-    same three numbers at w₁ (f and g, ∇f + Jᵀλ_g by reverse mode: no Jacobian) — the QP and the
-    evaluation after it in one call.
+    ``data_function`` (w, p, λ_x, λ_g) -> ∇f, g, J, H at a point, and three numbers for
+    sqpmethod's tests there: the sum of f, ∇f, g, J and H (finite when they are), ``pr_inf`` and
+    ``du_inf`` = ‖∇f + Jᵀλ_g + λ_x‖∞;  ``iteration`` (w₀, p, λ_x, λ_g) -> whether the data are
+    finite, whether w₀ passes the tests, and — only when it is finite and does not (a
+    conditional: else the warm start comes back) — w₁, the QP's λ_x and λ_g and the same three
+    numbers at w₁ (f and g, ∇f + Jᵀλ_g by reverse mode: no Jacobian); one call, with clean work
+    arrays (:func:`_fresh_call`).
     """
 
     def __init__(self, w: ca.SX, p: ca.SX, f: ca.SX, g: ca.SX, bounds: tuple[np.ndarray, ...], qpsol: str,
-                 qpsol_options: dict[str, Any]):
+                 qpsol_options: dict[str, Any], tolerance: float):
         lbx, ubx, lbg, ubg = bounds
         lbz, ubz = np.concatenate([lbx, lbg]), np.concatenate([ubx, ubg])
         n_w, n_g = w.numel(), g.numel()
@@ -134,10 +136,10 @@ class _Compiled:
         names = ["w", "p", "lam_x", "lam_g"]
         tests = ["finite", "pr_inf", "du_inf"]
         du = ca.norm_inf(grad + ca.mtimes(J.T, lam_g) + lam_x)           # sqpmethod's gLag
-        self.data = numeric(ca.Function(
+        self.data_function = ca.Function(
             "rti_qp_data", [w, p, lam_x, lam_g],
             _cse([grad, g, J, H, _sum(f, grad, g, J, H), _violation(ca.vertcat(w, g), lbz, ubz), du]),
-            names, ["grad_f", "g", "jac_g", "hess"] + tests))
+            names, ["grad_f", "g", "jac_g", "hess"] + tests)
         lag = ca.densify(ca.gradient(f + ca.dot(lam_g, g), w)) + lam_x
         after = ca.Function("rti_after_step", [w, p, lam_x, lam_g],
                             _cse([_sum(f, g, lag), _violation(ca.vertcat(w, g), lbz, ubz), ca.norm_inf(lag)]),
@@ -152,8 +154,22 @@ class _Compiled:
                    uba=ca.DM(ubg) - g0, x0=ca.DM.zeros(n_w), lam_x0=lx, lam_a0=lg)
         w1 = w0 + qp["x"]
         outs = [w1, qp["lam_x"], qp["lam_a"], *after(w1, pm, qp["lam_x"], qp["lam_a"])]
-        self.step = _fresh_call(ca.Function("rti_step", ins, outs, [n.name() for n in ins],
-                                            ["w_next", "lam_x_next", "lam_g_next"] + [t + "_next" for t in tests]))
+        step = ca.Function("rti_step", ins, outs, [n.name() for n in ins],
+                           ["w_next", "lam_x_next", "lam_g_next"] + [t + "_next" for t in tests])
+        # no step: the warm start back, the tests' numbers zero
+        stay = ca.Function("rti_stay", ins, [w0, lx, lg, ca.MX(0), ca.MX(0), ca.MX(0)], [n.name() for n in ins],
+                           step.name_out())
+        # the whole iteration in one call: the data, sqpmethod's tests at w₀, and only when they
+        # ask for it (finite data, not converged) the QP and the evaluation after it
+        w_, p_, lx_, lg_ = (ca.MX.sym(n, w.numel() if n == "w" else p.numel() if n == "p" else x.numel())
+                            for n, x in (("w", w), ("p", p), ("lam_x", lam_x), ("lam_g", lam_g)))
+        grad0, g0_, J0, H0, finite0, pr0, du0 = self.data_function(w_, p_, lx_, lg_)
+        regular = ca.fabs(finite0) < np.inf          # False for NaN and ±Inf
+        converged = ca.logic_and(pr0 < tolerance, du0 < tolerance)
+        go = ca.logic_and(regular, ca.logic_not(converged))
+        branch = ca.Function.if_else("rti_branch", step, stay)(go, w_, p_, H0, grad0, g0_, J0, lx_, lg_)
+        self.iteration = _fresh_call(ca.Function("rti_iteration", [w_, p_, lx_, lg_], [regular, converged, *branch],
+                                                 names, ["regular", "converged", *step.name_out()]))
 
 
 class RealTimeIteration:
@@ -183,7 +199,7 @@ class RealTimeIteration:
         if self._built is None:
             with self._lock:
                 if self._built is None:
-                    self._built = _Compiled(*self._nlp, self._bounds, self.qpsol, self._qpsol_options)
+                    self._built = _Compiled(*self._nlp, self._bounds, self.qpsol, self._qpsol_options, self.tolerance)
         return self._built
 
     def _primal_violation(self, c: _Compiled, w: np.ndarray, g: np.ndarray) -> float:
@@ -193,14 +209,12 @@ class RealTimeIteration:
 
     def solve(self, w0: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray, p: np.ndarray) -> RTIStep:
         """One SQP iteration from w₀ with multipliers (λ_x, λ_g) for parameters ``p`` (numpy, scaled)."""
-        c = self._c
         tol = self.tolerance
-        grad, g, J, H, finite, pr, du = c.data(w0, p, lam_x0, lam_g0)
-        if not math.isfinite(finite[0]):
+        regular, converged, w1, lam_x, lam_g, finite, pr, du = self._c.iteration(w0, p, lam_x0, lam_g0)
+        if not regular[0]:
             return RTIStep(w0, lam_x0, lam_g0, NON_REGULAR, False, 0)
-        if pr[0] < tol and du[0] < tol:
+        if converged[0]:
             return RTIStep(w0, lam_x0, lam_g0, SUCCEEDED, True, 0)
-        w1, lam_x, lam_g, finite, pr, du = c.step(w0, p, H, grad, g, J, lam_x0, lam_g0)
         if not math.isfinite(finite[0]):
             return RTIStep(w1, lam_x, lam_g, NON_REGULAR, False, 1)
         if pr[0] < tol and du[0] < tol:
