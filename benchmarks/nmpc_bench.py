@@ -11,7 +11,32 @@ seconds and as a fraction of one fruit-fly wingbeat (1/218 s); ``benchmarks/mpc.
 calls it.  ``python benchmarks/nmpc_bench.py`` prints them (``--help`` for options:
 ``--compare`` times the solver variants below, ``--accuracy`` prints the prediction-model
 study quoted in :mod:`mavctl.controllers.nmpc`, ``--modes`` the closed-loop poles that
-replace the open-loop modes 2 and 5).
+replace the open-loop modes 2 and 5).  First it compares the two ways of computing the
+default real-time iteration in the same run (:func:`compare_paths`, ``--repeats`` alternating
+rounds, 0: skip): sqpmethod itself (``NMPCController(direct=False)``, before) and the direct
+iteration (:mod:`mavctl.controllers.nmpc.rti`, the default since issue 14, after).
+
+Before / after (issue 14), this script's first lines, all four vehicles pooled (600 steps a
+round), 5 alternating rounds, median of the round medians (and the rounds) in ms, the same
+run; the machine shared (load 1–4)::
+
+    path                                          median   rounds                              p99
+    sqpmethod, hpipm (before)                     0.727    0.698 0.723 0.791 0.808 0.727       (3.2)
+    direct real-time iteration, hpipm (after)     0.507    0.503 0.513 0.534 0.507 0.495       0.97
+    speed-up                                      1.43x
+
+An earlier run under more load: 0.741 → 0.529 ms (1.40×).  Where the direct iteration's time
+goes (fruit fly, one warm-started step repeated, thread CPU time, minimum of 1500): the QP
+(hpipm through CasADi's ``conic``, 3 interior-point iterations) ~0.21 ms — as much as in
+sqpmethod, the floor of both; the QP data at the warm start (one SX function: ∇f, g, J, H and
+the convergence test's numbers, ~35k operations) ~0.08 ms; f, g and ∇f + Jᵀλ at the new
+iterate for sqpmethod's convergence test and status (reverse mode, ~22k operations) ~0.045
+ms; Python (parameters, warm-start shift, input checks, integrators, and the cache misses
+after each CasADi call) ~0.1 ms.  sqpmethod spends ~0.45 ms besides the QP (a second
+Jacobian, the multipliers in p it computes for nothing, its bookkeeping and the DM
+conversions).  Both give the same inputs (tests/test_nmpc_rti.py; bit for bit in these runs).
+The table below was recorded with sqpmethod, before the direct iteration: its RTI rows
+without jit now take the direct path.
 
 Recorded on the development machine (2 cores, shared with other jobs while measured: the
 p99 carries their noise), horizon 10, ``step()`` median / p99 in ms (and in fruit-fly

@@ -90,14 +90,18 @@ first step) gives the QP data at the warm start (H, ∇f, g, ∂g/∂w with fixe
 ``conic`` of the same plugin and options solves the QP, then w = w₀ + Δw, λ = the QP's
 multipliers, and sqpmethod's convergence test and statuses (``Solve_Succeeded``,
 ``Maximum_Iterations_Exceeded``, ``Non_Regular_Sensitivities``) — without sqpmethod's second
-Jacobian, its bookkeeping and the DM conversions.  The same inputs as sqpmethod's to round-off
+Jacobian, its bookkeeping and the DM conversions: 0.51 ms a step against sqpmethod's 0.73
+(``benchmarks/nmpc_bench.py``, same run; the QP itself, ~0.21 ms, is the floor of both).  The
+same inputs as sqpmethod's to round-off
 (tests/test_nmpc_rti.py: qrqp ≤ 1e-9, hpipm ≤ 1e-6 of the half range; equal statuses and
 fallbacks).  ``NMPCController(design, direct=False)`` keeps sqpmethod itself; ``OCP.solver``
 stays the sqpmethod the C export generates.
+
 Warm start: the previous primal and dual solution shifted by one sample, the LQR input
 of the predicted terminal state appended (numpy arrays through ``Function.buffer`` calls for
-the direct iteration; CasADi DMs for sqpmethod: the numpy → DM conversion is slow); cold starts (first sample, after reset or a fallback) start
-from the LQR closed-loop rollout of the prediction model.  ``jit = true`` compiles the
+the direct iteration; CasADi DMs for sqpmethod: the numpy → DM conversion is slow); cold
+starts (first sample, after reset or a fallback) start from the LQR closed-loop rollout of
+the prediction model.  ``jit = true`` compiles the
 NLP's functions with the C compiler (``compiler = "shell"``, -O1, cached
 per process by the problem's serialisation; without a working compiler a warning and the
 virtual machine).  Solver output is silenced.

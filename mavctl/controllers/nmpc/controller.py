@@ -86,7 +86,7 @@ class NMPCController(Controller):
     preview : bool — use the future reference over the horizon (True: :attr:`preview_samples` is
         the horizon; False: the current point only)
     direct : bool — solve with the OCP's direct real-time iteration where it has one
-        (:attr:`OCP.rti`: sqpmethod's one iteration, ~2.5× cheaper); False: sqpmethod itself
+        (:attr:`OCP.rti`: sqpmethod's one iteration, ~1.4× cheaper per step); False: sqpmethod itself
     solves, fallbacks : int; last_status : str | None; last_iterations : int | None;
     last_solve_time : float [s] — since :meth:`reset` (also in ``info``)
     """
