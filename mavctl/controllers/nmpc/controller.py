@@ -12,10 +12,10 @@ import casadi as ca
 import control
 import numpy as np
 
-from ...errors import ArgumentError, SpecFileError
+from ...errors import SpecFileError
 from ...plant import Plant
 from ...signals import STATES
-from ..base import INTEGRATED, STATE_LIMIT, Controller, Design, augment_with_integrators, bryson_weights
+from ..base import INTEGRATED, Controller, Design, augment_with_integrators, bryson_weights
 from ..lqr import lqr_gain
 from ..spec import ControllerSpec, NMPCOptions
 from .ocp import OCP, SQP_BUDGET, build_ocp
@@ -140,13 +140,7 @@ class NMPCController(Controller):
         ocp = self.design.ocp
         refs = ref[None, :]
         if preview is not None:
-            ahead = np.asarray(preview, dtype=float)
-            if ahead.ndim != 2 or ahead.shape[1] != N_STATES or len(ahead) == 0:
-                raise ArgumentError(f"controller {self.name!r}: preview must have shape (samples, {N_STATES}), "
-                                    f"got {ahead.shape}")
-            if not (np.isfinite(ahead).all() and np.all(np.abs(ahead) <= STATE_LIMIT * self._state_scales)):
-                for row in ahead:                 # the first bad row, in the base class's words
-                    self._checked("preview reference", row)
+            ahead = self._checked_rows("preview", preview, "preview reference")
             refs = np.vstack([ref, ahead[np.minimum(np.arange(self.horizon), len(ahead) - 1)]])
             refs[:, _IPSI] = ref[_IPSI] + np.unwrap(refs[:, _IPSI]) - np.unwrap(refs[:, _IPSI])[0]
         xa = np.concatenate([x] + ([xi] if self.integral else []) + ([u_prev] if ocp.rate_limits else []))
