@@ -55,6 +55,20 @@ On a loaded machine the pool cannot get two cores (busy cores ≈ 1 in every rep
 ``report --all`` ran when the load fell and kept 1.90 cores busy through its graph.  (The
 "graph (simulation phase)" row of that run counted only live workers; the script now adds the
 ended ones.)
+
+The guided envelope search, the direct NMPC iteration, the 7-node averaged fidelity and the
+cheaper tables (2026-12-15 17:21-17:35 UTC; ``--baseline`` = fee7046, the same report content
+before them; ``--all-trees after``; the machine idle, load 0.6 at the start), wall [s] / CPU [s]
+of the process tree::
+
+                                          before            after
+    mavctl --help                         0.34 / 0.51       0.37 / 0.53
+    verify /no/such/file lqr (exit 2)     0.41 / 0.57       0.42 / 0.58
+    averaged ÷ resolved, per beat         84 ÷ 122 µs       52 ÷ 121 µs (fruit fly, CPU; 0.69 → 0.43)
+    report fruit_fly --workers 1            -               149.7 / 156.0  (busy cores 1.04)
+    report fruit_fly --workers 2            -                84.0 / 163.3  (speed-up 1.78x)
+    report fruit_fly (default workers)    135.7 / 266.1      86.2 / 167.8  (busy cores 1.95)
+    report --all                            -               323.6 / 638.1  (busy cores 1.97)
 """
 
 from __future__ import annotations
