@@ -197,7 +197,7 @@ class NMPCController(Controller):
             ocp.rti.build()          # once per OCP; outside the try: a build error is not a failed solve
         try:
             status, ok, iterations, sol = (_rti_solve if direct else _sqpmethod_solve)(ocp, p, start)
-            w = sol[0] if isinstance(sol[0], np.ndarray) else _array(sol[0])
+            w = _array(sol[0])
             u = w[ocp.u0] * ocp.u_scale
             lo, hi = self._usable
             ok = ok and math.isfinite(float(w.sum())) and bool((u >= lo).all()) and bool((u <= hi).all())

@@ -161,8 +161,7 @@ class _Compiled:
                            step.name_out())
         # the whole iteration in one call: the data, sqpmethod's tests at w₀, and only when they
         # ask for it (finite data, not converged) the QP and the evaluation after it
-        w_, p_, lx_, lg_ = (ca.MX.sym(n, w.numel() if n == "w" else p.numel() if n == "p" else x.numel())
-                            for n, x in (("w", w), ("p", p), ("lam_x", lam_x), ("lam_g", lam_g)))
+        w_, p_, lx_, lg_ = (ca.MX.sym(n, x.numel()) for n, x in zip(names, (w, p, lam_x, lam_g)))
         grad0, g0_, J0, H0, finite0, pr0, du0 = self.data_function(w_, p_, lx_, lg_)
         regular = ca.fabs(finite0) < np.inf          # False for NaN and ±Inf
         converged = ca.logic_and(pr0 < tolerance, du0 < tolerance)
@@ -201,11 +200,6 @@ class RealTimeIteration:
                 if self._built is None:
                     self._built = _Compiled(*self._nlp, self._bounds, self.qpsol, self._qpsol_options, self.tolerance)
         return self._built
-
-    def _primal_violation(self, c: _Compiled, w: np.ndarray, g: np.ndarray) -> float:
-        """sqpmethod's ``pr_inf``: the largest violation of the bounds by [w; g(w)]."""
-        z = np.concatenate([w, g])
-        return float(max(0.0, np.max(z - c.ubz), np.max(c.lbz - z)))
 
     def solve(self, w0: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray, p: np.ndarray) -> RTIStep:
         """One SQP iteration from w₀ with multipliers (λ_x, λ_g) for parameters ``p`` (numpy, scaled)."""
