@@ -36,21 +36,24 @@ _IX, _IY, _IPSI = STATES.index("x"), STATES.index("y"), STATES.index("psi_b")
 STATE_LIMIT: float = 1e6
 
 
+def _within_limit(x: np.ndarray, scales: np.ndarray) -> bool:
+    """Every entry of ``x`` (a state, or rows of states) finite and within :data:`STATE_LIMIT` ×
+    ``scales``: one comparison (NaN compares False)."""
+    return bool((np.abs(x) <= STATE_LIMIT * scales).all())
+
+
 def state_problem(x: np.ndarray, scales: np.ndarray) -> str | None:
     """Why the 12-state ``x`` [SI] is not one a controller can take — a non-finite entry, or one
     beyond :data:`STATE_LIMIT` × ``scales`` — or None."""
     x = np.asarray(x, dtype=float)
-    if (np.abs(x) <= STATE_LIMIT * scales).all():   # the common case in one comparison (NaN compares False)
+    if _within_limit(x, scales):
         return None
     bad = ~np.isfinite(x)
     if bad.any():
         i = int(np.argmax(bad))
         return f"{STATES[i]} = {float(x[i])} is not finite"
-    over = np.abs(x) > STATE_LIMIT * scales
-    if over.any():
-        i = int(np.argmax(over))
-        return f"{STATES[i]} = {x[i]:.3g} is beyond {STATE_LIMIT:g} × its scale ({scales[i]:.3g})"
-    return None  # pragma: no cover - the first comparison passes whenever neither is found
+    i = int(np.argmax(np.abs(x) > STATE_LIMIT * scales))   # finite, so one is beyond the limit
+    return f"{STATES[i]} = {x[i]:.3g} is beyond {STATE_LIMIT:g} × its scale ({scales[i]:.3g})"
 
 
 @runtime_checkable
@@ -357,7 +360,7 @@ class Controller:
         if a.ndim != 2 or a.shape[1] != len(STATES) or len(a) == 0:
             raise ArgumentError(f"controller {self.name!r}: {what} must have shape (samples, {len(STATES)}), "
                                 f"got {a.shape}")
-        if not (np.abs(a) <= STATE_LIMIT * self._state_scales).all():
+        if not _within_limit(a, self._state_scales):
             for row in a:
                 self._checked(each, row)
         return a
