@@ -209,10 +209,6 @@ def _fit(texts: list[str], limits: list[float], fontsize: float, prop, dpi: floa
     return steps[-1]
 
 
-def _overflowing(cells: list[TableCell], limits: list[float], renderer) -> list[TableCell]:
-    return [c for c, lim in zip(cells, limits) if c.get_text().get_window_extent(renderer).width > lim]
-
-
 def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col_widths=None, title: str = "",
           row_scale: float = 1.25) -> CellTable:
     """A table filling the width of ``ax`` (axes hidden), header row shaded; column widths from the text
@@ -230,18 +226,20 @@ def table(ax, rows: list[list[str]], header: list[str], fontsize: float = 8, col
     height = _ROW_PT / 72.0 * fig.dpi / ax.bbox.height * row_scale
     texts = [list(map(str, header))] + [list(map(str, r)) for r in (rows or [["–"] * len(header)])]
     t = CellTable(ax, texts, widths, height, fontsize)
-    cells, limits = _measured(t)
-    if cells:
+    measured = _measured(t)
+    if measured:
+        cells = [c for _key, c, _limit in measured]
         prop = cells[0].get_text().get_fontproperties()
-        t.set_fontsize(_fit([c.get_text().get_text() for c in cells], limits, fontsize, prop, fig.dpi))
+        t.set_fontsize(_fit([c.get_text().get_text() for c in cells], [lim for *_, lim in measured], fontsize,
+                            prop, fig.dpi))
     ax.add_artist(t)
     return t
 
 
-def _measured(t: CellTable) -> tuple[list[TableCell], list[float]]:
-    """The cells holding text, and the widest text each holds and still fits [px]."""
-    cells = [c for c in t.get_celld().values() if c.get_text().get_text().strip()]
-    return cells, [c.get_window_extent().width - _FIT_SLACK_PX for c in cells]
+def _measured(t: CellTable) -> list[tuple[tuple[int, int], TableCell, float]]:
+    """(key, cell, the widest text it holds and still fits [px]) of each cell holding text."""
+    return [(k, c, c.get_window_extent().width - _FIT_SLACK_PX) for k, c in t.get_celld().items()
+            if c.get_text().get_text().strip()]
 
 
 def _inside_other(ax, axes) -> bool:
@@ -280,10 +278,9 @@ def layout_problems(fig, margin_mm: float = MARGIN_MM) -> list[str]:
             if ob is not None and b.overlaps(ob):
                 problems.append(f"{name} overlaps {other}")
     for tab in fig.findobj(CellTable):
-        cells, limits = _measured(tab)
-        keys = {id(c): k for k, c in tab.get_celld().items()}
-        for c in _overflowing(cells, limits, renderer):
-            problems.append(f"text overflows its table cell {keys[id(c)]}: {c.get_text().get_text()[:40]!r}")
+        for key, c, limit in _measured(tab):
+            if c.get_text().get_window_extent(renderer).width > limit:
+                problems.append(f"text overflows its table cell {key}: {c.get_text().get_text()[:40]!r}")
         if tab.get_window_extent(renderer).y0 < FOOTER_TOP * H - 1:
             problems.append("a table runs into the footer")
     return problems

@@ -166,15 +166,14 @@ def numeric(f: ca.Function):
                                 f.call([ca.reshape(ca.DM(v), *f.size_in(i)) for i, v in enumerate(values)])]
 
 
-def _params(stepper: "_Mapped", u) -> np.ndarray:
-    """The kinematic parameters of input ``u``: params0 + mixer·u.  ``ndarray.dot`` costs half
-    of ``@`` on these small arrays, with the same values: a mixer row has at most two entries,
-    each ±1, so every order of the sum rounds once, alike."""
-    return stepper.params0 + stepper.mixer.dot(u)
-
-
 class _Mapped:
     """What the nonlinear steppers share: numeric calls of their beat ``f``, one and mapped."""
+
+    def _params(self, u) -> np.ndarray:
+        """The kinematic parameters of input ``u``: params0 + mixer·u.  ``ndarray.dot`` costs half
+        of ``@`` on these small arrays, with the same values: a mixer row has at most two entries,
+        each ±1, so every order of the sum rounds once, alike."""
+        return self.params0 + self.mixer.dot(u)
 
     def _many(self, X: np.ndarray, U: np.ndarray, W: np.ndarray) -> list[np.ndarray]:
         """``f`` on the rows of X (N, 12), U (N, m), W (N, 3): one mapped call (``f.map(N)``,
@@ -201,7 +200,7 @@ class AveragedStepper(_Mapped):
         self._call, self._maps = numeric(self.f), {}
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x_next, = self._call(x, _params(self, u), wind)
+        x_next, = self._call(x, self._params(u), wind)
         mean = x + x_next
         mean *= 0.5  # 0.5 * (x + x_next), one temporary fewer
         return x_next, mean
@@ -251,7 +250,7 @@ class ResolvedStepper(_Mapped):
 
     def __call__(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         trim = self.trim
-        x_next, x_mean = self._call(x + trim.orbit_state, _params(self, u), wind)
+        x_next, x_mean = self._call(x + trim.orbit_state, self._params(u), wind)
         x_next -= trim.orbit_state  # the call's outputs are fresh arrays
         x_mean -= trim.mean_state
         return x_next, x_mean
